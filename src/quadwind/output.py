@@ -1,0 +1,125 @@
+"""Writing a run to disk: ``timeseries.parquet`` (or CSV), ``config.toml``, ``meta.json``.
+
+A run directory is written into a temporary sibling and renamed into place at the end,
+so a failure never leaves a half-written directory behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError, dumps_toml
+from .sim import COLUMN_DOCS, COLUMN_NAMES, COLUMN_UNITS, Result, config_hash
+
+
+def version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _to_table(names, data, extra_meta):
+    import pyarrow as pa
+
+    fields = []
+    arrays = []
+    for j, name in enumerate(names):
+        meta = {"unit": COLUMN_UNITS.get(name, ""), "description": COLUMN_DOCS.get(name, "")}
+        fields.append(pa.field(name, pa.float64(), metadata=meta))
+        arrays.append(pa.array(np.ascontiguousarray(data[:, j])))
+    units = {n: COLUMN_UNITS.get(n, "") for n in names}
+    schema = pa.schema(
+        fields,
+        metadata={"quadwind": json.dumps({"units": units, **extra_meta}, default=str)},
+    )
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def write_timeseries(path: Path, result: Result, fmt: str = "parquet") -> Path:
+    """Write the logged columns; units go into the Parquet schema (or a CSV sidecar)."""
+    names = list(COLUMN_NAMES)
+    if fmt == "csv":
+        path = path.with_suffix(".csv")
+        header = ",".join(names)
+        np.savetxt(path, result.data, delimiter=",", header=header, comments="", fmt="%.17g")
+        units = {n: COLUMN_UNITS[n] for n in names}
+        path.with_name("columns.json").write_text(json.dumps(units, indent=1) + "\n")
+        return path
+    import pyarrow.parquet as pq
+
+    table = _to_table(names, result.data, {"seed": result.config.simulation.seed})
+    pq.write_table(table, path, compression="zstd")
+    return path
+
+
+def run_meta(result: Result, extra: dict | None = None) -> dict:
+    import numba
+
+    cfg = result.config
+    meta = {
+        "quadwind_version": version(),
+        "scenario": cfg.scenario.name,
+        "seed": cfg.simulation.seed,
+        "config_hash": config_hash(cfg),
+        "status": result.status.state,
+        "diverged_at": None if result.status.ok else result.status.time,
+        "reason": result.status.reason,
+        "rows": len(result),
+        "dt": cfg.simulation.dt,
+        "duration": cfg.simulation.duration,
+        "wall_time_s": round(result.wall_time, 6),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "command": " ".join(sys.argv) if sys.argv else "",
+    }
+    if extra:
+        meta.update(extra)
+    return meta
+
+
+@contextmanager
+def atomic_dir(out: Path, force: bool = False):
+    """Yield a temporary directory that replaces ``out`` only if the block succeeds."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a directory")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise ConfigError(f"--out {out}: directory exists and is not empty; use --force to replace")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+
+
+def write_run_files(d: Path, result: Result, fmt: str = "parquet", extra_meta=None) -> None:
+    """Write the three files of a run into an existing directory ``d``."""
+    write_timeseries(d / "timeseries.parquet", result, fmt)
+    (d / "config.toml").write_text(dumps_toml(result.config.to_dict()))
+    (d / "meta.json").write_text(json.dumps(run_meta(result, extra_meta), indent=1) + "\n")
+
+
+def write_run(out: Path, result: Result, fmt: str = "parquet", force: bool = False) -> Path:
+    """Write a run directory atomically."""
+    with atomic_dir(out, force) as tmp:
+        write_run_files(tmp, result, fmt)
+    return Path(out)

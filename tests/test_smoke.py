@@ -1,0 +1,24 @@
+"""End-to-end smoke tests of the CLI's main path."""
+
+import json
+import math
+
+import pyarrow.parquet as pq
+
+from quadwind.cli import main
+
+
+def test_run_hover_writes_three_files_with_hover_speed(tmp_path):
+    out = tmp_path / "hover"
+    assert (
+        main(["run", "hover", "--out", str(out), "--quiet", "--set", "simulation.duration=1"]) == 0
+    )
+    t = pq.read_table(out / "timeseries.parquet")
+    hover = math.sqrt(135 * 9.81 / (4 * 0.0047))
+    assert abs(hover - 265.4) < 0.05
+    for j in range(1, 5):
+        col = t[f"rotor_{j}"].to_numpy()
+        assert abs(col - hover).max() < 1e-9
+    assert (out / "config.toml").is_file()
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["status"] == "ok" and meta["seed"] == 0
