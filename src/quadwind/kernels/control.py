@@ -37,7 +37,6 @@ import numpy as np
 from numba import njit
 
 from ..codes import (
-    CTRL_PD,
     CTRL_RSMC,
     SWITCH_SGN,
     THRUST_PROJECTED,
