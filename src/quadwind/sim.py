@@ -14,7 +14,16 @@ from . import codes
 from .config import Config, ConfigError
 from .kernels import loop
 from .kernels.control import feedforward_state
-from .kernels.params import Aero, Control, Disturbance, Sim, Trajectory, Vehicle, Wind
+from .kernels.params import (
+    MAX_PIECES,
+    Aero,
+    Control,
+    Disturbance,
+    Sim,
+    Trajectory,
+    Vehicle,
+    Wind,
+)
 from .kernels.quat import quat_from_euler
 from .kernels.vehicle import allocation_matrix, rotor_positions, spin_signs
 from .state import make_state
@@ -28,6 +37,14 @@ COLUMN_DOCS = {c[0]: c[2] for c in loop.COLUMNS}
 # config -> kernel bundles
 
 
+def _tup(x):
+    """A float tuple (nested for 2-D input): kernel bundles carry no arrays."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim == 2:
+        return tuple(tuple(float(v) for v in row) for row in a)
+    return tuple(float(v) for v in a.ravel())
+
+
 def _arr(x, shape=None):
     a = np.ascontiguousarray(np.asarray(x, dtype=np.float64))
     if shape is not None:
@@ -37,21 +54,21 @@ def _arr(x, shape=None):
 
 def build_vehicle(cfg: Config) -> Vehicle:
     vc = cfg.vehicle
-    J = _arr(vc.J)
+    J = np.asarray(vc.J, dtype=float)
     s = rotor_positions(vc.a, vc.b)
     spin = spin_signs()
     A = allocation_matrix(s, spin, vc.kT, vc.kR)
     return Vehicle(
         m=float(vc.mass),
         g=float(vc.g),
-        J=J,
-        Jinv=1.0 / J,
-        s=s,
-        spin=spin,
+        J=_tup(J),
+        Jinv=_tup(1.0 / J),
+        s=_tup(s),
+        spin=_tup(spin),
         kT=float(vc.kT),
         kR=float(vc.kR),
-        A=A,
-        Ainv=np.ascontiguousarray(np.linalg.inv(A)),
+        A=_tup(A),
+        Ainv=_tup(np.linalg.inv(A)),
         max_rotor_speed=float(vc.max_rotor_speed),
         tau_motor=float(vc.motor_time_constant),
     )
@@ -63,10 +80,24 @@ def build_aero(cfg: Config) -> Aero:
 
 
 def _schedule_arrays(pieces, factor=1.0):
-    ends = _arr([p.until for p in pieces])
-    v0 = _arr([p.start * factor for p in pieces])
-    rate = _arr([p.rate * factor for p in pieces])
-    return ends, v0, rate
+    """Pad a schedule to MAX_PIECES; the last real piece extends to t = inf.
+
+    The config layer has checked that the schedule covers the run, so extending its last
+    piece changes no value inside the run and the padding is never reached.
+    """
+    n = len(pieces)
+    if n > MAX_PIECES:
+        raise ConfigError(f"a wind schedule has {n} pieces; at most {MAX_PIECES} are allowed")
+    ends = [p.until for p in pieces]
+    ends[-1] = math.inf
+    v0 = [p.start * factor for p in pieces]
+    rate = [p.rate * factor for p in pieces]
+    pad = MAX_PIECES - n
+    return (
+        _tup(ends + [math.inf] * pad),
+        _tup(v0 + [v0[-1]] * pad),
+        _tup(rate + [0.0] * pad),
+    )
 
 
 def build_wind(cfg: Config) -> Wind:
@@ -102,7 +133,7 @@ def build_trajectory(cfg: Config) -> Trajectory:
         p = [t.center[0], t.center[1], t.height, yaw0, 0.0, 0.0]
     else:
         p = [t.radius, t.height, t.omega, yaw0, t.center[0], t.center[1]]
-    return Trajectory(kind=kind, p=_arr(p))
+    return Trajectory(kind=kind, p=_tup(p))
 
 
 def build_control(cfg: Config) -> Control:
@@ -128,18 +159,18 @@ def build_control(cfg: Config) -> Control:
         wd_mode=codes.WD_MODES[c.w_d],
         switch=codes.SWITCHES[c.switch],
         hold=hold,
-        Kp_p=_arr(pd.Kp_p),
-        Kd_p=_arr(pd.Kd_p),
-        Kp_a=_arr(pd.Kp_a),
-        Kd_a=_arr(pd.Kd_a),
-        eta_p=_arr(sm.eta_p),
-        sigma_p=_arr(sm.sigma_p),
-        delta_p=_arr(sm.delta_p),
-        lambda_p=_arr(sm.lambda_p),
-        eta_a=_arr(sm.eta_a),
-        sigma_a=_arr(sm.sigma_a),
-        delta_a=_arr(sm.delta_a),
-        lambda_a=_arr(sm.lambda_a),
+        Kp_p=_tup(pd.Kp_p),
+        Kd_p=_tup(pd.Kd_p),
+        Kp_a=_tup(pd.Kp_a),
+        Kd_a=_tup(pd.Kd_a),
+        eta_p=_tup(sm.eta_p),
+        sigma_p=_tup(sm.sigma_p),
+        delta_p=_tup(sm.delta_p),
+        lambda_p=_tup(sm.lambda_p),
+        eta_a=_tup(sm.eta_a),
+        sigma_a=_tup(sm.sigma_a),
+        delta_a=_tup(sm.delta_a),
+        lambda_a=_tup(sm.lambda_a),
         boundary=c.boundary,
         open_t=open_t,
         open_w=open_w,
@@ -150,12 +181,12 @@ def build_disturbance(cfg: Config) -> Disturbance:
     d = cfg.disturbance
     return Disturbance(
         on=bool(d.enabled),
-        D0=_arr(d.D0),
-        D1=_arr(d.D1),
-        T0=_arr(d.T0),
-        T1=_arr(d.T1),
+        D0=_tup(d.D0),
+        D1=_tup(d.D1),
+        T0=_tup(d.T0),
+        T1=_tup(d.T1),
         freq=d.frequency,
-        phase=_arr(d.phase),
+        phase=_tup(d.phase),
     )
 
 

@@ -43,9 +43,9 @@ from ..codes import (
     WD_FEEDFORWARD,
     WD_NUMERICAL,
 )
-from .quat import cross, matTvec, qconj, qmul, rotmat
-from .trajectory import desired
-from .vehicle import allocate
+from .quat import _a3, _a4, _cross, _qconjmul, _qmul, _rot, _RTv
+from .trajectory import _desired
+from .vehicle import _allocate
 
 # Layout of the controller's diagnostic vector ``aux`` (logged by the loop).
 A_RD = 0  # r_d (3)
@@ -69,7 +69,7 @@ M_T = 8  # time of previous call
 NMEM = 9
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def switch_fn(x, mode, boundary):
     """Boundary-layer function: ``tanh(x / boundary)`` (the paper) or ``sgn(x)``."""
     if mode == SWITCH_SGN:
@@ -81,19 +81,40 @@ def switch_fn(x, mode, boundary):
     return math.tanh(x / boundary)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sgn0(x):
     """``sgn`` with ``sgn(0) = +1`` (Eq. 72: the shorter of the two rotations)."""
     return -1.0 if x < 0.0 else 1.0
 
 
+@njit(cache=True, inline="always")
+def _yaw_quat(psi):
+    return (math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi))  # Eq. (29)
+
+
 @njit(cache=True)
 def yaw_quat(psi):
     """First desired rotation ``i`` about E z (Eq. 29)."""
-    i = np.zeros(4)
-    i[0] = math.cos(0.5 * psi)
-    i[3] = math.sin(0.5 * psi)
-    return i
+    return _a4(_yaw_quat(psi))
+
+
+@njit(cache=True, inline="always")
+def _desired_attitude(f, psi):
+    """Tuple form of :func:`desired_attitude`."""
+    c = math.cos(psi)
+    s = math.sin(psi)
+    a1 = c * f[0] + s * f[1]  # a = R1(i)^T f
+    a2 = -s * f[0] + c * f[1]
+    a3 = f[2]
+    U = math.sqrt(a1 * a1 + a2 * a2 + a3 * a3)
+    if U <= 0.0:
+        w = (1.0, 0.0, 0.0, 0.0)
+    elif U + a3 <= 1e-12 * U:
+        w = (0.0, 1.0, 0.0, 0.0)
+    else:
+        den = math.sqrt(2.0 * U * (U + a3))  # Eqs. (30)-(31)
+        w = ((U + a3) / den, -a2 / den, a1 / den, 0.0)
+    return _qmul(_yaw_quat(psi), w), U  # Eq. (28)
 
 
 @njit(cache=True)
@@ -103,59 +124,47 @@ def desired_attitude(f, psi):
     Eqs. (28)-(31), (52): ``R_d^T f = [0, 0, U]``.  For ``f`` pointing straight down the
     tilt is a half turn about the yawed x axis; for ``f = 0`` the attitude is level.
     """
-    c = math.cos(psi)
-    s = math.sin(psi)
-    a1 = c * f[0] + s * f[1]  # a = R1(i)^T f
-    a2 = -s * f[0] + c * f[1]
-    a3 = f[2]
-    U = math.sqrt(a1 * a1 + a2 * a2 + a3 * a3)
-    w = np.zeros(4)
-    if U <= 0.0:
-        w[0] = 1.0
-    elif U + a3 <= 1e-12 * U:
-        w[1] = 1.0
-    else:
-        den = math.sqrt(2.0 * U * (U + a3))  # Eq. (31)
-        w[0] = (U + a3) / den
-        w[1] = -a2 / den
-        w[2] = a1 / den
-    return qmul(yaw_quat(psi), w), U  # Eq. (28)
+    q, U = _desired_attitude(f, psi)
+    return _a4(q), U
+
+
+@njit(cache=True, inline="always")
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
 @njit(cache=True)
-def feedforward_rates(f0, f1, f2, psi):
-    """Attitude ``q_ff``, body rate ``w_d`` and its derivative for a thrust history.
-
-    ``f0, f1, f2`` are the thrust vector ``f = m r_d'' - f_g`` (E) and its first two time
-    derivatives; ``psi`` holds ``psi_d`` and two derivatives.  ``q_ff = i (x) w`` as in
-    :func:`desired_attitude`; with ``R_2 = R(w)`` and ``omega_2`` the spatial rate of the
-    tilt in the yawed frame, ``w_d = R_2^T (psi' e3 + omega_2)`` and
-    ``w_d' = -Omega_2 x w_d + R_2^T (psi'' e3 + omega_2')``, ``Omega_2 = R_2^T omega_2``.
-    """
+def _feedforward_rates(f0, f1, f2, psi):
+    """Tuple form of :func:`feedforward_rates`."""
     ps, ps1, ps2 = psi[0], psi[1], psi[2]
     c = math.cos(ps)
     s = math.sin(ps)
     # a = Rz^T f and its derivatives; (Rz^T)' x = -psi' e3 x (Rz^T x)
-    b0 = np.array([c * f0[0] + s * f0[1], -s * f0[0] + c * f0[1], f0[2]])
-    b1 = np.array([c * f1[0] + s * f1[1], -s * f1[0] + c * f1[1], f1[2]])
-    b2 = np.array([c * f2[0] + s * f2[1], -s * f2[0] + c * f2[1], f2[2]])
-    a = b0
-    a_1 = np.array([b1[0] + ps1 * a[1], b1[1] - ps1 * a[0], b1[2]])
+    b1 = (c * f1[0] + s * f1[1], -s * f1[0] + c * f1[1], f1[2])
+    b2 = (c * f2[0] + s * f2[1], -s * f2[0] + c * f2[1], f2[2])
+    a = (c * f0[0] + s * f0[1], -s * f0[0] + c * f0[1], f0[2])
+    a_1 = (b1[0] + ps1 * a[1], b1[1] - ps1 * a[0], b1[2])
     # d/dt (Rz^T f') = b2 - psi' e3 x b1
-    a_2 = np.array(
-        [
-            b2[0] + ps1 * b1[1] + ps2 * a[1] + ps1 * a_1[1],
-            b2[1] - ps1 * b1[0] - ps2 * a[0] - ps1 * a_1[0],
-            b2[2],
-        ]
+    a_2 = (
+        b2[0] + ps1 * b1[1] + ps2 * a[1] + ps1 * a_1[1],
+        b2[1] - ps1 * b1[0] - ps2 * a[0] - ps1 * a_1[0],
+        b2[2],
     )
     sa = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    n = a / sa
+    n = (a[0] / sa, a[1] / sa, a[2] / sa)
     s1 = n[0] * a_1[0] + n[1] * a_1[1] + n[2] * a_1[2]
-    n1 = (a_1 - s1 * n) / sa
+    n1 = (
+        (a_1[0] - s1 * n[0]) / sa,
+        (a_1[1] - s1 * n[1]) / sa,
+        (a_1[2] - s1 * n[2]) / sa,
+    )
     s2 = n1[0] * a_1[0] + n1[1] * a_1[1] + n1[2] * a_1[2] + n[0] * a_2[0] + n[1] * a_2[1]
     s2 += n[2] * a_2[2]
-    n2 = (a_2 - s2 * n - 2.0 * s1 * n1) / sa
+    n2 = (
+        (a_2[0] - s2 * n[0] - 2.0 * s1 * n1[0]) / sa,
+        (a_2[1] - s2 * n[1] - 2.0 * s1 * n1[1]) / sa,
+        (a_2[2] - s2 * n[2] - 2.0 * s1 * n1[2]) / sa,
+    )
     # tilt quaternion w = [w0, -n2 g, n1 g, 0], g = 1 / (2 w0)
     w0 = math.sqrt(0.5 * (1.0 + n[2]))
     w0_1 = n1[2] / (4.0 * w0)
@@ -169,27 +178,50 @@ def feedforward_rates(f0, f1, f2, psi):
     w2 = n[0] * g
     w2_1 = n1[0] * g + n[0] * g1
     w2_2 = n2[0] * g + 2.0 * n1[0] * g1 + n[0] * g2
-    om = np.array(
-        [
-            2.0 * (w0 * w1_1 - w0_1 * w1),
-            2.0 * (w0 * w2_1 - w0_1 * w2),
-            2.0 * (w1 * w2_1 - w2 * w1_1),
-        ]
+    om = (
+        2.0 * (w0 * w1_1 - w0_1 * w1),
+        2.0 * (w0 * w2_1 - w0_1 * w2),
+        2.0 * (w1 * w2_1 - w2 * w1_1),
     )
-    om1 = np.array(
-        [
-            2.0 * (w0 * w1_2 - w0_2 * w1),
-            2.0 * (w0 * w2_2 - w0_2 * w2),
-            2.0 * (w1 * w2_2 - w2 * w1_2),
-        ]
+    om1 = (
+        2.0 * (w0 * w1_2 - w0_2 * w1),
+        2.0 * (w0 * w2_2 - w0_2 * w2),
+        2.0 * (w1 * w2_2 - w2 * w1_2),
     )
-    wq = np.array([w0, w1, w2, 0.0])
-    R2 = rotmat(wq)
-    wd = matTvec(R2, np.array([om[0], om[1], om[2] + ps1]))
-    Om2 = matTvec(R2, om)
-    wdd = -cross(Om2, wd) + matTvec(R2, np.array([om1[0], om1[1], om1[2] + ps2]))
-    q_ff = qmul(yaw_quat(ps), wq)
+    wq = (w0, w1, w2, 0.0)
+    R2 = _rot(wq)
+    wd = _RTv(R2, (om[0], om[1], om[2] + ps1))
+    Om2 = _RTv(R2, om)
+    t2 = _RTv(R2, (om1[0], om1[1], om1[2] + ps2))
+    cr = _cross(Om2, wd)
+    wdd = (t2[0] - cr[0], t2[1] - cr[1], t2[2] - cr[2])
+    q_ff = _qmul(_yaw_quat(ps), wq)
     return q_ff, wd, wdd
+
+
+@njit(cache=True)
+def feedforward_rates(f0, f1, f2, psi):
+    """Attitude ``q_ff``, body rate ``w_d`` and its derivative for a thrust history.
+
+    ``f0, f1, f2`` are the thrust vector ``f = m r_d'' - f_g`` (E) and its first two time
+    derivatives; ``psi`` holds ``psi_d`` and two derivatives.  ``q_ff = i (x) w`` as in
+    :func:`desired_attitude`; with ``R_2 = R(w)`` and ``omega_2`` the spatial rate of the
+    tilt in the yawed frame, ``w_d = R_2^T (psi' e3 + omega_2)`` and
+    ``w_d' = -Omega_2 x w_d + R_2^T (psi'' e3 + omega_2')``, ``Omega_2 = R_2^T omega_2``.
+    """
+    q, wd, wdd = _feedforward_rates(f0, f1, f2, psi)
+    return _a4(q), _a3(wd), _a3(wdd)
+
+
+@njit(cache=True)
+def _feedforward_state(traj, t, m, g):
+    """Tuple form of :func:`feedforward_state`: ``(rd, psi, q_ff, w_d, w_d')``."""
+    rd, psi = _desired(traj, t)
+    f0 = (m * rd[2][0], m * rd[2][1], m * (rd[2][2] + g))  # f = m r_d'' - f_g
+    f1 = (m * rd[3][0], m * rd[3][1], m * rd[3][2])
+    f2 = (m * rd[4][0], m * rd[4][1], m * rd[4][2])
+    q_ff, wd, wdd = _feedforward_rates(f0, f1, f2, psi)
+    return rd, psi, q_ff, wd, wdd
 
 
 @njit(cache=True)
@@ -198,61 +230,55 @@ def feedforward_state(traj, t, m, g):
 
     Returns ``rd`` (5x3 derivatives of r_d), ``psi`` (3), ``q_ff``, ``w_d``, ``w_d'``.
     """
-    rd, psi = desired(traj, t)
-    f0 = np.empty(3)
-    f1 = np.empty(3)
-    f2 = np.empty(3)
-    for i in range(3):
-        f0[i] = m * rd[2, i]
-        f1[i] = m * rd[3, i]
-        f2[i] = m * rd[4, i]
-    f0[2] += m * g  # f = m r_d'' - f_g
-    q_ff, wd, wdd = feedforward_rates(f0, f1, f2, psi)
-    return rd, psi, q_ff, wd, wdd
+    rd, psi, q_ff, wd, wdd = _feedforward_state(traj, t, m, g)
+    rda = np.empty((5, 3))
+    for k in range(5):
+        for i in range(3):
+            rda[k, i] = rd[k][i]
+    return rda, _a3(psi), _a4(q_ff), _a3(wd), _a3(wdd)
 
 
 @njit(cache=True)
-def controller(ctrl, veh, traj, x, t, mem, aux):
-    """Evaluate PD or RSMC at state ``x`` and time ``t``; return commanded rotor speeds.
-
-    Writes the diagnostics into ``aux`` (layout ``A_*``) and updates ``mem`` (numerical
-    ``w_d``).  Allocation: ``Omega_i^2 = A^-1 [U1, u2]`` clipped at 0 (Eq. 53).
-    """
+def _controller(ctrl, veh, traj, x, t, mem, aux):
+    """Tuple form of :func:`controller`: returns the commanded rotor speeds as a 4-tuple."""
     m = veh.m
     g = veh.g
     J = veh.J
-    rd, psi, q_ff, wd, wdd = feedforward_state(traj, t, m, g)
-    r = x[0:3]
-    v = x[3:6]
-    q = x[6:10]
-    w = x[10:13]
-    re = r - rd[0]  # Eq. (24)
-    ve = v - rd[1]  # Eq. (25)
+    rd, psi, q_ff, wd, wdd = _feedforward_state(traj, t, m, g)
+    re = (x[0] - rd[0][0], x[1] - rd[0][1], x[2] - rd[0][2])  # Eq. (24)
+    ve = (x[3] - rd[1][0], x[4] - rd[1][1], x[5] - rd[1][2])  # Eq. (25)
+    q = (x[6], x[7], x[8], x[9])
+    w = (x[10], x[11], x[12])
 
-    u1 = np.empty(3)
-    xi = np.zeros(3)
     if ctrl.kind == CTRL_RSMC:
-        for i in range(3):
-            xi[i] = ve[i] + ctrl.lambda_p[i] * re[i]  # Eq. (64)
-            sx = switch_fn(xi[i], ctrl.switch, ctrl.boundary)
-            u1[i] = m * (  # Eq. (70)
-                rd[2, i]
-                - ctrl.lambda_p[i] * ve[i]
-                - ctrl.eta_p[i] * sx
-                - ctrl.sigma_p[i] * xi[i]
-                - ctrl.delta_p[i] * sx
-            )
+        Lp = ctrl.lambda_p
+        xi = (ve[0] + Lp[0] * re[0], ve[1] + Lp[1] * re[1], ve[2] + Lp[2] * re[2])  # Eq. (64)
+        s0 = switch_fn(xi[0], ctrl.switch, ctrl.boundary)
+        s1 = switch_fn(xi[1], ctrl.switch, ctrl.boundary)
+        s2 = switch_fn(xi[2], ctrl.switch, ctrl.boundary)
+        ke = ctrl.eta_p
+        ks = ctrl.sigma_p
+        kd = ctrl.delta_p
+        u1 = (  # Eq. (70)
+            m * (rd[2][0] - Lp[0] * ve[0] - ke[0] * s0 - ks[0] * xi[0] - kd[0] * s0),
+            m * (rd[2][1] - Lp[1] * ve[1] - ke[1] * s1 - ks[1] * xi[1] - kd[1] * s1),
+            m * (rd[2][2] - Lp[2] * ve[2] - ke[2] * s2 - ks[2] * xi[2] - kd[2] * s2),
+        )
     else:
-        for i in range(3):
-            u1[i] = m * (-ctrl.Kp_p[i] * re[i] - ctrl.Kd_p[i] * ve[i])  # Eq. (62)
+        xi = (0.0, 0.0, 0.0)
+        kp = ctrl.Kp_p
+        kv = ctrl.Kd_p
+        u1 = (  # Eq. (62)
+            m * (-kp[0] * re[0] - kv[0] * ve[0]),
+            m * (-kp[1] * re[1] - kv[1] * ve[1]),
+            m * (-kp[2] * re[2] - kv[2] * ve[2]),
+        )
     # u1 is the total non-aerodynamic force f_g + R f_p (Eq. 26); the laws give it directly
-
-    f = u1.copy()
-    f[2] += m * g  # f = u1 - f_g (Eq. 52)
-    qd, Unorm = desired_attitude(f, psi[0])
-    R = rotmat(q)
+    f = (u1[0], u1[1], u1[2] + m * g)  # f = u1 - f_g (Eq. 52)
+    qd, Unorm = _desired_attitude(f, psi[0])
+    R = _rot(q)
     if ctrl.thrust == THRUST_PROJECTED:
-        U1 = f[0] * R[0, 2] + f[1] * R[1, 2] + f[2] * R[2, 2]
+        U1 = f[0] * R[2] + f[1] * R[5] + f[2] * R[8]  # f . (R e3)
         if U1 < 0.0:
             U1 = 0.0
     else:
@@ -262,93 +288,133 @@ def controller(ctrl, veh, traj, x, t, mem, aux):
     if ctrl.wd_mode == WD_NUMERICAL:
         if mem[M_N] >= 1.0:
             h = t - mem[M_T]
-            dq = qmul(qconj(mem[M_QD : M_QD + 4]), qd)
-            sg = 1.0 if dq[0] >= 0.0 else -1.0
-            for i in range(3):
-                wd[i] = 2.0 * sg * dq[i + 1] / h
+            dq = _qconjmul((mem[M_QD], mem[M_QD + 1], mem[M_QD + 2], mem[M_QD + 3]), qd)
+            sg = 2.0 / h if dq[0] >= 0.0 else -2.0 / h
+            wd = (sg * dq[1], sg * dq[2], sg * dq[3])
             if mem[M_N] >= 2.0:
-                for i in range(3):
-                    wdd[i] = (wd[i] - mem[M_WD + i]) / h
+                wdd = (
+                    (wd[0] - mem[M_WD]) / h,
+                    (wd[1] - mem[M_WD + 1]) / h,
+                    (wd[2] - mem[M_WD + 2]) / h,
+                )
             else:
-                wdd[:] = 0.0
+                wdd = (0.0, 0.0, 0.0)
         else:
-            wd[:] = 0.0
-            wdd[:] = 0.0
-        mem[M_QD : M_QD + 4] = qd
-        mem[M_WD : M_WD + 3] = wd
+            wd = (0.0, 0.0, 0.0)
+            wdd = (0.0, 0.0, 0.0)
+        for i in range(4):
+            mem[M_QD + i] = qd[i]
+        for i in range(3):
+            mem[M_WD + i] = wd[i]
         mem[M_N] += 1.0
         mem[M_T] = t
     elif ctrl.wd_mode != WD_FEEDFORWARD:
-        wd[:] = 0.0
-        wdd[:] = 0.0
+        wd = (0.0, 0.0, 0.0)
+        wdd = (0.0, 0.0, 0.0)
 
-    qe = qmul(qconj(qd), q)  # Eq. (32)
+    qe = _qconjmul(qd, q)  # Eq. (32)
     p0 = qe[0]
-    p = qe[1:4]
-    Re = rotmat(qe)  # Eq. (33): R_e = R_d^T R
-    Rwd = matTvec(Re, wd)
-    we = w - Rwd  # Eq. (34)
+    p = (qe[1], qe[2], qe[3])
+    Re = _rot(qe)  # Eq. (33): R_e = R_d^T R
+    Rwd = _RTv(Re, wd)
+    we = _sub(w, Rwd)  # Eq. (34)
     sp0 = sgn0(p0)
 
-    u2 = np.empty(3)
-    zeta = np.zeros(3)
     if ctrl.kind == CTRL_RSMC:
-        pw = p0 * we + cross(p, we)  # (p0 I + [p]x) w_e, Eq. (34)
-        Rwdd = matTvec(Re, wdd)
-        tr = cross(we, Rwd)
-        Jw = J * w
-        gyro = cross(w, Jw)
-        for i in range(3):
-            zeta[i] = we[i] + ctrl.lambda_a[i] * sp0 * p[i]  # Eq. (72)
-        for i in range(3):
-            sz = switch_fn(zeta[i], ctrl.switch, ctrl.boundary)
-            acc = (  # Eq. (78), exact form
-                -ctrl.eta_a[i] * sz
-                - ctrl.sigma_a[i] * zeta[i]
-                - ctrl.delta_a[i] * sz
-                - 0.5 * ctrl.lambda_a[i] * sp0 * pw[i]
-                + Rwdd[i]
-                - tr[i]
-            )
-            u2[i] = J[i] * acc + gyro[i]
+        cp = _cross(p, we)
+        pw = (p0 * we[0] + cp[0], p0 * we[1] + cp[1], p0 * we[2] + cp[2])  # (p0 I + [p]x) w_e
+        Rwdd = _RTv(Re, wdd)
+        tr = _cross(we, Rwd)
+        gyro = _cross(w, (J[0] * w[0], J[1] * w[1], J[2] * w[2]))
+        La = ctrl.lambda_a
+        zeta = (  # Eq. (72)
+            we[0] + La[0] * sp0 * p[0],
+            we[1] + La[1] * sp0 * p[1],
+            we[2] + La[2] * sp0 * p[2],
+        )
+        u2 = (
+            _att_axis(ctrl, 0, zeta, sp0, pw, Rwdd, tr) * J[0] + gyro[0],  # Eq. (78), exact
+            _att_axis(ctrl, 1, zeta, sp0, pw, Rwdd, tr) * J[1] + gyro[1],
+            _att_axis(ctrl, 2, zeta, sp0, pw, Rwdd, tr) * J[2] + gyro[2],
+        )
     else:
-        for i in range(3):
-            u2[i] = J[i] * (-ctrl.Kp_a[i] * sp0 * p[i] - ctrl.Kd_a[i] * we[i])  # Eq. (63)
+        zeta = (0.0, 0.0, 0.0)
+        kp = ctrl.Kp_a
+        kv = ctrl.Kd_a
+        u2 = (  # Eq. (63)
+            J[0] * (-kp[0] * sp0 * p[0] - kv[0] * we[0]),
+            J[1] * (-kp[1] * sp0 * p[1] - kv[1] * we[1]),
+            J[2] * (-kp[2] * sp0 * p[2] - kv[2] * we[2]),
+        )
 
-    Om = allocate(U1, u2, veh.Ainv, veh.max_rotor_speed)  # Eq. (53)
+    Om = _allocate(U1, u2, veh.Ainv, veh.max_rotor_speed)  # Eq. (53)
 
-    aux[A_RD : A_RD + 3] = rd[0]
-    aux[A_VD : A_VD + 3] = rd[1]
-    aux[A_QD : A_QD + 4] = qd
+    for i in range(3):
+        aux[A_RD + i] = rd[0][i]
+        aux[A_VD + i] = rd[1][i]
+        aux[A_U2 + i] = u2[i]
+        aux[A_XI + i] = xi[i]
+        aux[A_ZETA + i] = zeta[i]
+        aux[A_WD + i] = wd[i]
+        aux[A_WDD + i] = wdd[i]
+        aux[A_U1V + i] = u1[i]
+    for i in range(4):
+        aux[A_QD + i] = qd[i]
     aux[A_U1] = U1
-    aux[A_U2 : A_U2 + 3] = u2
-    aux[A_XI : A_XI + 3] = xi
-    aux[A_ZETA : A_ZETA + 3] = zeta
-    aux[A_WD : A_WD + 3] = wd
-    aux[A_WDD : A_WDD + 3] = wdd
-    aux[A_U1V : A_U1V + 3] = u1
     aux[A_PSID] = psi[0]
     return Om
+
+
+@njit(cache=True, inline="always")
+def _att_axis(ctrl, i, zeta, sp0, pw, Rwdd, tr):
+    """Bracket of Eq. (78), exact form, for axis ``i`` (an angular acceleration)."""
+    sz = switch_fn(zeta[i], ctrl.switch, ctrl.boundary)
+    return (
+        -ctrl.eta_a[i] * sz
+        - ctrl.sigma_a[i] * zeta[i]
+        - ctrl.delta_a[i] * sz
+        - 0.5 * ctrl.lambda_a[i] * sp0 * pw[i]
+        + Rwdd[i]
+        - tr[i]
+    )
+
+
+@njit(cache=True)
+def controller(ctrl, veh, traj, x, t, mem, aux):
+    """Evaluate PD or RSMC at state ``x`` and time ``t``; return commanded rotor speeds.
+
+    Writes the diagnostics into ``aux`` (layout ``A_*``) and updates ``mem`` (numerical
+    ``w_d``).  Allocation: ``Omega_i^2 = A^-1 [U1, u2]`` clipped at 0 (Eq. 53).
+    """
+    return _a4(_controller(ctrl, veh, traj, x, t, mem, aux))
+
+
+@njit(cache=True)
+def _open_loop_speeds(open_t, open_w, t):
+    """Tuple form of :func:`open_loop_speeds`, on the schedule arrays themselves."""
+    k = 0
+    n = open_t.shape[0]
+    while k + 1 < n and open_t[k + 1] <= t:
+        k += 1
+    return (open_w[k, 0], open_w[k, 1], open_w[k, 2], open_w[k, 3])
 
 
 @njit(cache=True)
 def open_loop_speeds(ctrl, t):
     """Zero-order-held rotor schedule: the row of ``open_w`` whose start ``open_t`` is last <= t."""
-    k = 0
-    n = ctrl.open_t.shape[0]
-    while k + 1 < n and ctrl.open_t[k + 1] <= t:
-        k += 1
-    return ctrl.open_w[k].copy()
+    return _a4(_open_loop_speeds(ctrl.open_t, ctrl.open_w, t))
 
 
 @njit(cache=True)
 def reference_only(traj, t, m, g, aux):
     """Fill ``aux`` with the path's reference when no controller runs (open loop)."""
-    rd, psi, q_ff, wd, wdd = feedforward_state(traj, t, m, g)
+    rd, psi, q_ff, wd, wdd = _feedforward_state(traj, t, m, g)
     aux[:] = 0.0
-    aux[A_RD : A_RD + 3] = rd[0]
-    aux[A_VD : A_VD + 3] = rd[1]
-    aux[A_QD : A_QD + 4] = q_ff
-    aux[A_WD : A_WD + 3] = wd
-    aux[A_WDD : A_WDD + 3] = wdd
+    for i in range(3):
+        aux[A_RD + i] = rd[0][i]
+        aux[A_VD + i] = rd[1][i]
+        aux[A_WD + i] = wd[i]
+        aux[A_WDD + i] = wdd[i]
+    for i in range(4):
+        aux[A_QD + i] = q_ff[i]
     aux[A_PSID] = psi[0]

@@ -8,6 +8,9 @@ A known injected disturbance adds ``D_inj`` to ``v'`` and ``T_inj`` to ``w'``.
 Within one RK4 step the rotor speeds follow the exact solution of the motor model for the
 held command (constant when the time constant is 0), the mean wind is evaluated at each
 stage's time and height, and the turbulence (a sampled random process) is held.
+
+The underscore functions write into caller-owned buffers so the flight loop allocates
+nothing per step; :func:`rhs` and :func:`rk4_step` wrap them.
 """
 
 from __future__ import annotations
@@ -18,73 +21,109 @@ import numpy as np
 from numba import njit
 
 from ..state import IQ, IV, IW, NX
-from .quat import cross, qdot, rotmat
-from .vehicle import aero_wrench, rotor_wrench
-from .wind import mean_wind_E
+from .quat import _a3, _cross, _qdot, _rot, _RTv
+from .vehicle import _aero_wrench, _rotor_wrench
+from .wind import _mean_wind
+
+
+@njit(cache=True, inline="always")
+def _injected(dist, t):
+    """Tuple form of :func:`injected`."""
+    if not dist.on:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    om = 2.0 * math.pi * dist.freq * t
+    return (
+        (
+            dist.D0[0] + dist.D1[0] * math.sin(om + dist.phase[0]),
+            dist.D0[1] + dist.D1[1] * math.sin(om + dist.phase[1]),
+            dist.D0[2] + dist.D1[2] * math.sin(om + dist.phase[2]),
+        ),
+        (
+            dist.T0[0] + dist.T1[0] * math.sin(om + dist.phase[3]),
+            dist.T0[1] + dist.T1[1] * math.sin(om + dist.phase[4]),
+            dist.T0[2] + dist.T1[2] * math.sin(om + dist.phase[5]),
+        ),
+    )
 
 
 @njit(cache=True)
 def injected(dist, t):
     """Injected disturbance ``(D_inj (E), T_inj (B))`` at time ``t``."""
-    D = np.zeros(3)
-    T = np.zeros(3)
-    if dist.on:
-        om = 2.0 * math.pi * dist.freq * t
-        for i in range(3):
-            D[i] = dist.D0[i] + dist.D1[i] * math.sin(om + dist.phase[i])
-            T[i] = dist.T0[i] + dist.T1[i] * math.sin(om + dist.phase[3 + i])
-    return D, T
+    D, T = _injected(dist, t)
+    return _a3(D), _a3(T)
+
+
+@njit(cache=True, inline="always")
+def _relative_wind(x, t, R, wind, turbB):
+    """Eq. (38): ``W = R^T (v_wind - v) + w_turb``, a 3-tuple in B (R a 9-tuple)."""
+    vw = _mean_wind(wind, t, x[2])
+    d = _RTv(R, (vw[0] - x[IV], vw[1] - x[IV + 1], vw[2] - x[IV + 2]))
+    return (d[0] + turbB[0], d[1] + turbB[1], d[2] + turbB[2])  # Eq. (38)
 
 
 @njit(cache=True)
 def relative_wind(x, t, R, wind, turbB):
-    """Relative wind in B, Eq. (38): ``W = R^T (v_wind - v) + w_turb``."""
-    vw = mean_wind_E(wind, t, x[2])
-    d0 = vw[0] - x[3]
-    d1 = vw[1] - x[4]
-    d2 = vw[2] - x[5]
-    Wb = np.empty(3)
-    for i in range(3):
-        Wb[i] = R[0, i] * d0 + R[1, i] * d1 + R[2, i] * d2 + turbB[i]  # Eq. (38)
-    return Wb
+    """Relative wind in B, Eq. (38): ``W = R^T (v_wind - v) + w_turb`` (R a 3x3 array)."""
+    Rt = (R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2])
+    return _a3(_relative_wind(x, t, Rt, wind, turbB))
+
+
+@njit(cache=True, inline="always")
+def _rhs_into(x, t, Omega2, veh, aero, wind, turbB, dist, out):
+    """Write ``x'`` (Eqs. 16-21) into ``out``."""
+    q = (x[IQ], x[IQ + 1], x[IQ + 2], x[IQ + 3])
+    w = (x[IW], x[IW + 1], x[IW + 2])
+    R = _rot(q)
+    f_p, u2 = _rotor_wrench(Omega2, veh.s, veh.spin, veh.kT, veh.kR)  # Eqs. (10)-(13)
+    if aero.scale != 0.0:
+        Wb = _relative_wind(x, t, R, wind, turbB)
+        f_a, m_a = _aero_wrench(Wb, aero.rho, aero.C_D, aero.C_M, aero.scale)  # Eqs. (14)-(15)
+    else:
+        f_a = (0.0, 0.0, 0.0)
+        m_a = (0.0, 0.0, 0.0)
+    D, T = _injected(dist, t)
+    fb0 = f_p[0] + f_a[0]
+    fb1 = f_p[1] + f_a[1]
+    fb2 = f_p[2] + f_a[2]
+    im = 1.0 / veh.m
+    out[0] = x[IV]  # Eq. (16): r' = v
+    out[1] = x[IV + 1]
+    out[2] = x[IV + 2]
+    out[IV] = (R[0] * fb0 + R[1] * fb1 + R[2] * fb2) * im + D[0]  # Eq. (17)
+    out[IV + 1] = (R[3] * fb0 + R[4] * fb1 + R[5] * fb2) * im + D[1]
+    out[IV + 2] = (R[6] * fb0 + R[7] * fb1 + R[8] * fb2) * im + D[2] - veh.g  # f_g, Eq. (9)
+    qd = _qdot(q, w)  # Eq. (18)
+    out[IQ] = qd[0]
+    out[IQ + 1] = qd[1]
+    out[IQ + 2] = qd[2]
+    out[IQ + 3] = qd[3]
+    J = veh.J
+    gyro = _cross(w, (J[0] * w[0], J[1] * w[1], J[2] * w[2]))
+    Ji = veh.Jinv
+    out[IW] = (u2[0] + m_a[0] - gyro[0]) * Ji[0] + T[0]  # Eqs. (19)-(21)
+    out[IW + 1] = (u2[1] + m_a[1] - gyro[1]) * Ji[1] + T[1]
+    out[IW + 2] = (u2[2] + m_a[2] - gyro[2]) * Ji[2] + T[2]
 
 
 @njit(cache=True)
 def rhs(x, t, Omega2, veh, aero, wind, turbB, dist):
     """State derivative ``x'`` (Eqs. 16-21) for squared rotor speeds ``Omega2``."""
-    q = x[IQ : IQ + 4]
-    w = x[IW : IW + 3]
-    R = rotmat(q)
-    f_p, u2 = rotor_wrench(Omega2, veh.s, veh.spin, veh.kT, veh.kR)  # Eqs. (10)-(13)
-    if aero.scale != 0.0:
-        Wb = relative_wind(x, t, R, wind, turbB)
-        f_a, m_a = aero_wrench(Wb, aero.rho, aero.C_D, aero.C_M, aero.scale)  # Eqs. (14)-(15)
-    else:
-        f_a = np.zeros(3)
-        m_a = np.zeros(3)
-    D, T = injected(dist, t)
-    fb0 = f_p[0] + f_a[0]
-    fb1 = f_p[1] + f_a[1]
-    fb2 = f_p[2] + f_a[2]
-    xd = np.empty(NX)
-    xd[0] = x[IV]  # Eq. (16): r' = v
-    xd[1] = x[IV + 1]
-    xd[2] = x[IV + 2]
-    im = 1.0 / veh.m
-    for i in range(3):  # Eq. (17): m v' = f_g + R (f_p + f_a)
-        xd[IV + i] = (R[i, 0] * fb0 + R[i, 1] * fb1 + R[i, 2] * fb2) * im + D[i]
-    xd[IV + 2] -= veh.g  # f_g / m, Eq. (9)
-    qd = qdot(q, w)  # Eq. (18)
-    for i in range(4):
-        xd[IQ + i] = qd[i]
-    J = veh.J
-    Jw = np.empty(3)
-    for i in range(3):
-        Jw[i] = J[i] * w[i]
-    gyro = cross(w, Jw)
-    for i in range(3):  # Eqs. (19)-(21): J w' = M - w x J w
-        xd[IW + i] = (u2[i] + m_a[i] - gyro[i]) * veh.Jinv[i] + T[i]
-    return xd
+    out = np.empty(NX)
+    _rhs_into(x, t, Omega2, veh, aero, wind, turbB, dist, out)
+    return out
+
+
+@njit(cache=True, inline="always")
+def _motor_sq(Om0, Omc, h, tau):
+    """Squared rotor speeds ``h`` into a step (exact first-order lag; ideal if tau = 0)."""
+    if tau > 0.0:
+        e = math.exp(-h / tau)
+        o0 = Omc[0] + (Om0[0] - Omc[0]) * e
+        o1 = Omc[1] + (Om0[1] - Omc[1]) * e
+        o2 = Omc[2] + (Om0[2] - Omc[2]) * e
+        o3 = Omc[3] + (Om0[3] - Omc[3]) * e
+        return (o0 * o0, o1 * o1, o2 * o2, o3 * o3)
+    return (Omc[0] * Omc[0], Omc[1] * Omc[1], Omc[2] * Omc[2], Omc[3] * Omc[3])
 
 
 @njit(cache=True)
@@ -94,45 +133,61 @@ def motor_speeds_sq(Om0, Omc, h, tau):
     Exact solution of ``tau Omega' = Omega_c - Omega`` for a held command; ``tau = 0`` is an
     ideal motor.
     """
-    out = np.empty(4)
-    if tau > 0.0:
-        e = math.exp(-h / tau)
-        for i in range(4):
-            o = Omc[i] + (Om0[i] - Omc[i]) * e
-            out[i] = o * o
-    else:
-        for i in range(4):
-            out[i] = Omc[i] * Omc[i]
-    return out
+    o = _motor_sq(Om0, Omc, h, tau)
+    return np.array([o[0], o[1], o[2], o[3]])
+
+
+@njit(cache=True, inline="always")
+def _rk4_into(x, t, dt, Om0, Omc, veh, aero, wind, turbB, dist, k1, k2, k3, k4, xs, xn):
+    """Classical RK4 step of :func:`rhs` from ``x`` into ``xn``, then renormalise ``q``."""
+    tau = veh.tau_motor
+    O1 = _motor_sq(Om0, Omc, 0.0, tau)
+    Oh = _motor_sq(Om0, Omc, 0.5 * dt, tau)
+    O2 = _motor_sq(Om0, Omc, dt, tau)
+    h2 = 0.5 * dt
+    _rhs_into(x, t, O1, veh, aero, wind, turbB, dist, k1)
+    for i in range(NX):
+        xs[i] = x[i] + h2 * k1[i]
+    _rhs_into(xs, t + h2, Oh, veh, aero, wind, turbB, dist, k2)
+    for i in range(NX):
+        xs[i] = x[i] + h2 * k2[i]
+    _rhs_into(xs, t + h2, Oh, veh, aero, wind, turbB, dist, k3)
+    for i in range(NX):
+        xs[i] = x[i] + dt * k3[i]
+    _rhs_into(xs, t + dt, O2, veh, aero, wind, turbB, dist, k4)
+    c = dt / 6.0
+    for i in range(NX):
+        xn[i] = x[i] + c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    n = math.sqrt(xn[IQ] ** 2 + xn[IQ + 1] ** 2 + xn[IQ + 2] ** 2 + xn[IQ + 3] ** 2)
+    for i in range(4):
+        xn[IQ + i] /= n
 
 
 @njit(cache=True)
 def rk4_step(x, t, dt, Om0, Omc, veh, aero, wind, turbB, dist):
     """One classical RK4 step of :func:`rhs`, then renormalise ``q``."""
-    tau = veh.tau_motor
-    O1 = motor_speeds_sq(Om0, Omc, 0.0, tau)
-    Oh = motor_speeds_sq(Om0, Omc, 0.5 * dt, tau)
-    O2 = motor_speeds_sq(Om0, Omc, dt, tau)
-    k1 = rhs(x, t, O1, veh, aero, wind, turbB, dist)
-    k2 = rhs(x + 0.5 * dt * k1, t + 0.5 * dt, Oh, veh, aero, wind, turbB, dist)
-    k3 = rhs(x + 0.5 * dt * k2, t + 0.5 * dt, Oh, veh, aero, wind, turbB, dist)
-    k4 = rhs(x + dt * k3, t + dt, O2, veh, aero, wind, turbB, dist)
-    xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    n = math.sqrt(xn[IQ] ** 2 + xn[IQ + 1] ** 2 + xn[IQ + 2] ** 2 + xn[IQ + 3] ** 2)
-    for i in range(4):
-        xn[IQ + i] /= n
+    k = np.empty((5, NX))
+    xn = np.empty(NX)
+    _rk4_into(x, t, dt, Om0, Omc, veh, aero, wind, turbB, dist, k[0], k[1], k[2], k[3], k[4], xn)
     return xn
+
+
+@njit(cache=True, inline="always")
+def _motor_advance(Om0, Omc, dt, tau):
+    """Tuple form of :func:`motor_advance`."""
+    if tau > 0.0:
+        e = math.exp(-dt / tau)
+        return (
+            Omc[0] + (Om0[0] - Omc[0]) * e,
+            Omc[1] + (Om0[1] - Omc[1]) * e,
+            Omc[2] + (Om0[2] - Omc[2]) * e,
+            Omc[3] + (Om0[3] - Omc[3]) * e,
+        )
+    return (Omc[0], Omc[1], Omc[2], Omc[3])
 
 
 @njit(cache=True)
 def motor_advance(Om0, Omc, dt, tau):
     """Rotor speeds at the end of a step (exact first-order lag)."""
-    out = np.empty(4)
-    if tau > 0.0:
-        e = math.exp(-dt / tau)
-        for i in range(4):
-            out[i] = Omc[i] + (Om0[i] - Omc[i]) * e
-    else:
-        for i in range(4):
-            out[i] = Omc[i]
-    return out
+    o = _motor_advance(Om0, Omc, dt, tau)
+    return np.array([o[0], o[1], o[2], o[3]])

@@ -26,6 +26,7 @@ from ..codes import (
     STATUS_POSITION,
     STATUS_RATE,
 )
+from ..state import NX
 from .control import (
     A_PSID,
     A_QD,
@@ -37,19 +38,19 @@ from .control import (
     A_ZETA,
     NAUX,
     NMEM,
-    controller,
-    open_loop_speeds,
+    _controller,
+    _open_loop_speeds,
     reference_only,
 )
-from .dynamics import injected, motor_advance, relative_wind, rk4_step
-from .quat import euler_from_quat, qconj, qmul, rotmat
-from .vehicle import aero_wrench
+from .dynamics import _injected, _motor_advance, _relative_wind, _rk4_into
+from .quat import _euler, _qconjmul, _rot
+from .vehicle import _aero_wrench
 from .wind import (
+    _dryden_output,
+    _mean_wind,
     dryden_init,
-    dryden_output,
-    dryden_step,
+    dryden_step_row,
     intensities,
-    mean_wind_E,
     scale_lengths,
     schedule_eval,
     shear_speed,
@@ -162,15 +163,16 @@ C_TT = _NAMES.index("T_x")
 
 
 @njit(cache=True)
-def write_row(row, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist):
-    """Fill one log row for time ``t`` from the state, rotor speeds and diagnostics."""
+def write_row(log, j, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist):
+    """Fill row ``j`` of ``log`` for time ``t`` from the state, rotor speeds and diagnostics."""
+    row = log[j]
     row[C_T] = t
     for i in range(13):
         row[C_STATE + i] = x[i]
-    q = x[6:10]
-    eul = euler_from_quat(q)
-    qd = aux[A_QD : A_QD + 4]
-    euld = euler_from_quat(qd)
+    q = (x[6], x[7], x[8], x[9])
+    eul = _euler(q)
+    qd = (aux[A_QD], aux[A_QD + 1], aux[A_QD + 2], aux[A_QD + 3])
+    euld = _euler(qd)
     for i in range(3):
         row[C_EUL + i] = eul[i]
         row[C_EULD + i] = euld[i]
@@ -189,12 +191,12 @@ def write_row(row, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist):
         row[C_U2 + i] = aux[A_U2 + i]
     row[C_PSID] = aux[A_PSID]
     row[C_PERR] = math.sqrt(pe2)
-    qe = qmul(qconj(qd), q)
+    qe = _qconjmul(qd, q)
     c = abs(qe[0])
     row[C_AERR] = 2.0 * math.acos(c if c < 1.0 else 1.0)
     row[C_U1] = aux[A_U1]
-    R = rotmat(q)
-    vw = mean_wind_E(wind, t, x[2])
+    R = _rot(q)
+    vw = _mean_wind(wind, t, x[2])
     if wind.enabled:
         W0 = schedule_eval(t, wind.sp_end, wind.sp_v0, wind.sp_rate)
         row[C_WS] = shear_speed(W0, x[2], wind.z0, wind.alpha, wind.min_height)
@@ -202,23 +204,25 @@ def write_row(row, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist):
     else:
         row[C_WS] = 0.0
         row[C_WD] = 0.0
-    Wb = relative_wind(x, t, R, wind, turbB)
-    f_a, m_a = aero_wrench(Wb, aero.rho, aero.C_D, aero.C_M, aero.scale)
-    Dinj, Tinj = injected(dist, t)
+    Wb = _relative_wind(x, t, R, wind, turbB)
+    f_a, m_a = _aero_wrench(Wb, aero.rho, aero.C_D, aero.C_M, aero.scale)
+    Dinj, Tinj = _injected(dist, t)
+    im = 1.0 / veh.m
     for i in range(3):
-        row[C_WB + i] = R[0, i] * vw[0] + R[1, i] * vw[1] + R[2, i] * vw[2] + turbB[i]
+        row[C_WB + i] = R[i] * vw[0] + R[3 + i] * vw[1] + R[6 + i] * vw[2] + turbB[i]
         row[C_TU + i] = turbB[i]
         row[C_REL + i] = Wb[i]
         row[C_FA + i] = f_a[i]
         row[C_MA + i] = m_a[i]
-        row[C_D + i] = (R[i, 0] * f_a[0] + R[i, 1] * f_a[1] + R[i, 2] * f_a[2]) / veh.m + Dinj[i]
-        row[C_TT + i] = m_a[i] * veh.Jinv[i] + Tinj[i]
+        fe = R[3 * i] * f_a[0] + R[3 * i + 1] * f_a[1] + R[3 * i + 2] * f_a[2]
+        row[C_D + i] = fe * im + Dinj[i]  # Eq. (27): D = R f_a / m
+        row[C_TT + i] = m_a[i] * veh.Jinv[i] + Tinj[i]  # Eq. (37): T = J^-1 m_a
 
 
 @njit(cache=True)
 def turbulence_params(wind, t, x):
     """Intensities, scale lengths and airspeed at the vehicle (Eqs. 41, 45-50)."""
-    vw = mean_wind_E(wind, t, x[2])
+    vw = _mean_wind(wind, t, x[2])
     W_local = math.sqrt(vw[0] * vw[0] + vw[1] * vw[1])
     su, sv, sw = intensities(W_local, x[2], wind.law, wind.min_height)
     Lu, Lv, Lw = scale_lengths(x[2], wind.z0, wind.min_height)
@@ -239,67 +243,71 @@ def run_flight(veh, aero, wind, ctrl, traj, dist, sim, x0, Om_init, noise, log):
     dt = sim.dt
     n = sim.n_steps
     x = x0.copy()
+    xn = np.empty(NX)
+    kbuf = np.empty((5, NX))
+    k1, k2, k3, k4, xs = kbuf[0], kbuf[1], kbuf[2], kbuf[3], kbuf[4]
     aux = np.zeros(NAUX)
     mem = np.zeros(NMEM)
     turb_on = wind.enabled and wind.turb_on
     ts = np.zeros(5)
     if turb_on:
-        ts = dryden_init(noise[0])
-    turbB = np.zeros(3)
-    su = sv = sw = 0.0
+        ts = dryden_init(noise[0])  # once: a row view is fine here
+    turbB = (0.0, 0.0, 0.0)
     Lu = Lv = Lw = V = 1.0
-    Om = Om_init.copy()
-    Omc = Om_init.copy()
+    Om = (Om_init[0], Om_init[1], Om_init[2], Om_init[3])
+    Omc = Om
+    open_t = ctrl.open_t  # hoisted: touching tuple-held arrays in the loop costs refcounts
+    open_w = ctrl.open_w
+    ideal = veh.tau_motor <= 0.0
+    maxw = veh.max_rotor_speed
     nrow = 0
     status = STATUS_OK
     fail_time = math.nan
+    pe_max2 = sim.max_pos_error * sim.max_pos_error
+    rate_max2 = sim.max_rate * sim.max_rate
     for k in range(n + 1):
         t = k * dt
         if k % ctrl.hold == 0:
             if ctrl.kind == CTRL_NONE:
-                Omc = open_loop_speeds(ctrl, t)
-                for i in range(4):
-                    if Omc[i] > veh.max_rotor_speed:
-                        Omc[i] = veh.max_rotor_speed
+                o = _open_loop_speeds(open_t, open_w, t)
+                Omc = (min(o[0], maxw), min(o[1], maxw), min(o[2], maxw), min(o[3], maxw))
                 reference_only(traj, t, veh.m, veh.g, aux)
             else:
-                Omc = controller(ctrl, veh, traj, x, t, mem, aux)
-        if veh.tau_motor <= 0.0:
+                Omc = _controller(ctrl, veh, traj, x, t, mem, aux)
+        if ideal:
             Om = Omc
         if turb_on:
             su, sv, sw, Lu, Lv, Lw, V = turbulence_params(wind, t, x)
-            turbB = dryden_output(ts, su, sv, sw)
+            turbB = _dryden_output(ts, su, sv, sw)
         if k % sim.log_every == 0:
-            write_row(log[nrow], t, x, Om, Omc, aux, veh, aero, wind, turbB, dist)
+            write_row(log, nrow, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist)
             nrow += 1
         # guards on the state at t_k (after logging it, so the data up to it is kept)
-        pe2 = 0.0
-        for i in range(3):
-            d = x[i] - aux[A_RD + i]
-            pe2 += d * d
-        w2 = x[10] * x[10] + x[11] * x[11] + x[12] * x[12]
-        if pe2 > sim.max_pos_error * sim.max_pos_error:
+        d0 = x[0] - aux[A_RD]
+        d1 = x[1] - aux[A_RD + 1]
+        d2 = x[2] - aux[A_RD + 2]
+        if d0 * d0 + d1 * d1 + d2 * d2 > pe_max2:
             status = STATUS_POSITION
             fail_time = t
             break
-        if w2 > sim.max_rate * sim.max_rate:
+        if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > rate_max2:
             status = STATUS_RATE
             fail_time = t
             break
         if k == n:
             break
-        xn = rk4_step(x, t, dt, Om, Omc, veh, aero, wind, turbB, dist)
+        _rk4_into(x, t, dt, Om, Omc, veh, aero, wind, turbB, dist, k1, k2, k3, k4, xs, xn)
         finite = True
-        for i in range(13):
+        for i in range(NX):
             if not math.isfinite(xn[i]):
                 finite = False
         if not finite:
             status = STATUS_NONFINITE
             fail_time = t + dt
             break
-        if veh.tau_motor > 0.0:
-            Om = motor_advance(Om, Omc, dt, veh.tau_motor)
-        x = xn
+        if not ideal:
+            Om = _motor_advance(Om, Omc, dt, veh.tau_motor)
+        x, xn = xn, x
         if turb_on:
-            dryden_step(ts, V, Lu, Lv, Lw, dt, noise[k + 1])
+            dryden_step_row(ts, V, Lu, Lv, Lw, dt, noise, k + 1)
     return status, nrow, fail_time

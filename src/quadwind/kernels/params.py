@@ -1,7 +1,11 @@
 """Parameter bundles that pass into the kernels.
 
-NamedTuples of floats, ints and float64 arrays; numba types them structurally, so a
-kernel compiled once serves every parameter value.  The friendly, validated dataclasses
+NamedTuples of floats, ints and fixed-size tuples of floats; numba types them
+structurally, so a kernel compiled once serves every parameter value.  They hold no
+arrays on purpose: touching an array member of a tuple inside a kernel costs reference
+counting on every access (measured: ~200 ns per right-hand side), while tuples of floats
+live in registers.  Variable-length data (the open-loop rotor schedule, the noise, the
+log) pass as plain array arguments.  Schedules are padded to :data:`MAX_PIECES`.  The friendly, validated dataclasses
 of :mod:`quadwind.config` build these (see :mod:`quadwind.sim`).  Integer codes select
 models inside the hot loop; their names live in :mod:`quadwind.codes`.
 """
@@ -10,7 +14,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
+
+
+MAX_PIECES = 16  # pieces of a wind schedule (padded)
 
 
 class Vehicle(NamedTuple):
@@ -18,14 +24,14 @@ class Vehicle(NamedTuple):
 
     m: float  # total mass, kg
     g: float  # gravity, m/s^2
-    J: np.ndarray  # principal inertia diag, kg m^2 (3,)
-    Jinv: np.ndarray  # 1 / J (3,)
-    s: np.ndarray  # rotor positions in B, m (4, 3)
-    spin: np.ndarray  # (-1)^i rotor drag-torque sign (4,)
+    J: tuple  # principal inertia diag, kg m^2 (3,)
+    Jinv: tuple  # 1 / J (3,)
+    s: tuple  # rotor positions in B, m: 4 rows of (x, y, z)
+    spin: tuple  # (-1)^i rotor drag-torque sign (4,)
     kT: float  # thrust coefficient, N s^2
     kR: float  # drag-torque coefficient, N m s^2
-    A: np.ndarray  # allocation matrix (4, 4), Eq. 51
-    Ainv: np.ndarray  # its inverse (4, 4)
+    A: tuple  # allocation matrix, 4 rows of 4, Eq. 51
+    Ainv: tuple  # its inverse, 4 rows of 4
     max_rotor_speed: float  # rad/s, inf = no limit
     tau_motor: float  # first-order motor time constant, s (0 = ideal)
 
@@ -46,12 +52,12 @@ class Wind(NamedTuple):
     z0: float  # reference height of the power law, m
     alpha: float  # shear exponent
     min_height: float  # heights below this are clamped, m
-    sp_end: np.ndarray  # speed schedule: end time of each piece, s
-    sp_v0: np.ndarray  # speed at the start of each piece, m/s
-    sp_rate: np.ndarray  # slope of each piece, m/s^2
-    dir_end: np.ndarray  # direction schedule: end times, s
-    dir_v0: np.ndarray  # direction at piece start, rad
-    dir_rate: np.ndarray  # slope, rad/s
+    sp_end: tuple  # speed schedule: end time of each piece, s
+    sp_v0: tuple  # speed at the start of each piece, m/s
+    sp_rate: tuple  # slope of each piece, m/s^2
+    dir_end: tuple  # direction schedule: end times, s
+    dir_v0: tuple  # direction at piece start, rad
+    dir_rate: tuple  # slope, rad/s
     turb_on: bool
     law: int  # intensity law code (codes.LAW_*)
     v_mode: int  # frozen-turbulence airspeed code (codes.AIRSPEED_*)
@@ -64,7 +70,7 @@ class Trajectory(NamedTuple):
     """Desired path (Eqs. 79-80 and others) chosen by code."""
 
     kind: int  # codes.TRAJ_*
-    p: np.ndarray  # kind-specific parameters (see kernels.trajectory)
+    p: tuple  # kind-specific parameters (see kernels.trajectory)
 
 
 class Control(NamedTuple):
@@ -75,21 +81,22 @@ class Control(NamedTuple):
     wd_mode: int  # codes.WD_*
     switch: int  # codes.SWITCH_*
     hold: int  # steps between controller evaluations (1 = every step)
-    Kp_p: np.ndarray  # PD position proportional gain (3,)
-    Kd_p: np.ndarray
-    Kp_a: np.ndarray
-    Kd_a: np.ndarray
-    eta_p: np.ndarray  # RSMC position K_eta (3,)
-    sigma_p: np.ndarray
-    delta_p: np.ndarray
-    lambda_p: np.ndarray
-    eta_a: np.ndarray  # RSMC attitude K_eta (3,)
-    sigma_a: np.ndarray
-    delta_a: np.ndarray
-    lambda_a: np.ndarray
+    Kp_p: tuple  # PD position proportional gain (3,)
+    Kd_p: tuple
+    Kp_a: tuple
+    Kd_a: tuple
+    eta_p: tuple  # RSMC position K_eta (3,)
+    sigma_p: tuple
+    delta_p: tuple
+    lambda_p: tuple
+    eta_a: tuple  # RSMC attitude K_eta (3,)
+    sigma_a: tuple
+    delta_a: tuple
+    lambda_a: tuple
     boundary: float  # boundary-layer width of tanh(x / boundary); 1 = the paper
-    open_t: np.ndarray  # open-loop rotor schedule: start times (k,)
-    open_w: np.ndarray  # open-loop rotor speeds (k, 4), rad/s
+    open_t: object  # float64 array (k,): open-loop rotor schedule start times, s
+    open_w: object  # float64 array (k, 4): open-loop rotor speeds, rad/s
+    
 
 
 class Disturbance(NamedTuple):
@@ -100,12 +107,12 @@ class Disturbance(NamedTuple):
     """
 
     on: bool
-    D0: np.ndarray
-    D1: np.ndarray
-    T0: np.ndarray
-    T1: np.ndarray
+    D0: tuple
+    D1: tuple
+    T0: tuple
+    T1: tuple
     freq: float  # Hz
-    phase: np.ndarray  # (6,) rad
+    phase: tuple  # (6,) rad
 
 
 class Sim(NamedTuple):

@@ -24,15 +24,41 @@ from ..codes import TRAJ_CIRCLE, TRAJ_FIGURE8
 
 
 @njit(cache=True)
-def _dcos(k, w, t):
-    """k-th time derivative of ``cos(w t)``."""
-    return w**k * math.cos(w * t + 0.5 * k * math.pi)
-
-
-@njit(cache=True)
-def _dsin(k, w, t):
-    """k-th time derivative of ``sin(w t)``."""
-    return w**k * math.sin(w * t + 0.5 * k * math.pi)
+def _desired(traj, t):
+    """Tuple form of :func:`desired`: ``((r_d, r_d', ..., r_d''''), (psi, psi', psi''))``."""
+    p = traj.p
+    if traj.kind == TRAJ_CIRCLE:
+        R, zd, w, psi0, cx, cy = p[0], p[1], p[2], p[3], p[4], p[5]
+        c = R * math.cos(w * t)  # Eq. (79)
+        s = R * math.sin(w * t)
+        w2 = w * w
+        # d^k/dt^k cos(w t) = w^k cos(w t + k pi/2)
+        rd = (
+            (cx + c, cy + s, zd),
+            (-w * s, w * c, 0.0),
+            (-w2 * c, -w2 * s, 0.0),
+            (w2 * w * s, -w2 * w * c, 0.0),
+            (w2 * w2 * c, w2 * w2 * s, 0.0),
+        )
+        return rd, (w * t + psi0, w, 0.0)  # Eq. (80)
+    if traj.kind == TRAJ_FIGURE8:
+        R, zd, w, psi0, cx, cy = p[0], p[1], p[2], p[3], p[4], p[5]
+        s1 = R * math.sin(w * t)
+        c1 = R * math.cos(w * t)
+        s2 = 0.5 * R * math.sin(2.0 * w * t)
+        c2 = 0.5 * R * math.cos(2.0 * w * t)
+        v = 2.0 * w
+        rd = (
+            (cx + s1, cy + s2, zd),
+            (w * c1, v * c2, 0.0),
+            (-w * w * s1, -v * v * s2, 0.0),
+            (-(w**3) * c1, -(v**3) * c2, 0.0),
+            (w**4 * s1, v**4 * s2, 0.0),
+        )
+        return rd, (psi0, 0.0, 0.0)
+    # TRAJ_HOVER
+    z3 = (0.0, 0.0, 0.0)
+    return ((p[0], p[1], p[2]), z3, z3, z3, z3), (p[3], 0.0, 0.0)
 
 
 @njit(cache=True)
@@ -46,31 +72,12 @@ def desired(traj, t):
     psi : ndarray (3,)
         ``psi_d``, ``psi_d'``, ``psi_d''``.
     """
-    rd = np.zeros((5, 3))
-    psi = np.zeros(3)
-    p = traj.p
-    if traj.kind == TRAJ_CIRCLE:
-        R, zd, w, psi0, cx, cy = p[0], p[1], p[2], p[3], p[4], p[5]
-        for k in range(5):
-            rd[k, 0] = R * _dcos(k, w, t)  # Eq. (79)
-            rd[k, 1] = R * _dsin(k, w, t)
-        rd[0, 0] += cx
-        rd[0, 1] += cy
-        rd[0, 2] = zd
-        psi[0] = w * t + psi0  # Eq. (80)
-        psi[1] = w
-    elif traj.kind == TRAJ_FIGURE8:
-        R, zd, w, psi0, cx, cy = p[0], p[1], p[2], p[3], p[4], p[5]
-        for k in range(5):
-            rd[k, 0] = R * _dsin(k, w, t)
-            rd[k, 1] = 0.5 * R * _dsin(k, 2.0 * w, t)
-        rd[0, 0] += cx
-        rd[0, 1] += cy
-        rd[0, 2] = zd
-        psi[0] = psi0
-    else:  # TRAJ_HOVER
-        rd[0, 0] = p[0]
-        rd[0, 1] = p[1]
-        rd[0, 2] = p[2]
-        psi[0] = p[3]
+    r, ps = _desired(traj, t)
+    rd = np.empty((5, 3))
+    for k in range(5):
+        for i in range(3):
+            rd[k, i] = r[k][i]
+    psi = np.empty(3)
+    for i in range(3):
+        psi[i] = ps[i]
     return rd, psi

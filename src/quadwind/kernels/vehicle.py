@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .quat import cross
+from .quat import _a3, _a4
 
 
 @njit(cache=True)
@@ -63,6 +63,22 @@ def allocation_matrix(s, spin, kT, kR):
     return A
 
 
+@njit(cache=True, inline="always")
+def _rotor_wrench(Omega2, s, spin, kT, kR):
+    """Tuple form of :func:`rotor_wrench`: ``((f_p), (u2))``."""
+    fz = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    for i in range(4):
+        fi = kT * Omega2[i]  # Eq. (12): f_i = [0, 0, kT Omega_i^2]
+        fz += fi  # Eq. (10)
+        mx += s[i][1] * fi  # Eq. (11): s_i x f_i = [y_i f_i, -x_i f_i, 0]
+        my -= s[i][0] * fi
+        mz += spin[i] * kR * Omega2[i]  # Eq. (13)
+    return (0.0, 0.0, fz), (mx, my, mz)
+
+
 @njit(cache=True)
 def rotor_wrench(Omega2, s, spin, kT, kR):
     """Thrust ``f_p`` (B) and rotor moment ``u2 = m_p + m_r`` (B) from squared speeds.
@@ -70,18 +86,17 @@ def rotor_wrench(Omega2, s, spin, kT, kR):
     Eqs. (10)-(13): ``f_i = [0, 0, kT Omega_i^2]``, ``m_p = sum s_i x f_i``,
     ``m_r = [0, 0, sum (-1)^i kR Omega_i^2]``.
     """
-    f_p = np.zeros(3)
-    u2 = np.zeros(3)
-    fi = np.zeros(3)
-    for i in range(4):
-        fi[2] = kT * Omega2[i]  # Eq. (12)
-        f_p[2] += fi[2]  # Eq. (10)
-        si = s[i]
-        mi = cross(si, fi)  # Eq. (11)
-        u2[0] += mi[0]
-        u2[1] += mi[1]
-        u2[2] += mi[2] + spin[i] * kR * Omega2[i]  # Eq. (13)
-    return f_p, u2
+    f, m = _rotor_wrench(Omega2, s, spin, kT, kR)
+    return _a3(f), _a3(m)
+
+
+@njit(cache=True, inline="always")
+def _aero_wrench(Wrel, rho, C_D, C_M, scale):
+    """Tuple form of :func:`aero_wrench`."""
+    sp = math.sqrt(Wrel[0] * Wrel[0] + Wrel[1] * Wrel[1] + Wrel[2] * Wrel[2])
+    kf = 0.5 * rho * C_D * sp * scale  # Eq. (14)
+    km = 0.5 * rho * C_M * sp * scale  # Eq. (15)
+    return (kf * Wrel[0], kf * Wrel[1], kf * Wrel[2]), (km * Wrel[0], km * Wrel[1], km * Wrel[2])
 
 
 @njit(cache=True)
@@ -91,15 +106,28 @@ def aero_wrench(Wrel, rho, C_D, C_M, scale):
     Eqs. (14)-(15): ``f_a = 1/2 rho C_D |W| W``, ``m_a = 1/2 rho C_M |W| W``, times the
     study factor ``scale`` (1 = the paper, 0 = off).
     """
-    sp = math.sqrt(Wrel[0] * Wrel[0] + Wrel[1] * Wrel[1] + Wrel[2] * Wrel[2])
-    kf = 0.5 * rho * C_D * sp * scale  # Eq. (14)
-    km = 0.5 * rho * C_M * sp * scale  # Eq. (15)
-    f_a = np.empty(3)
-    m_a = np.empty(3)
-    for i in range(3):
-        f_a[i] = kf * Wrel[i]
-        m_a[i] = km * Wrel[i]
-    return f_a, m_a
+    f, m = _aero_wrench(Wrel, rho, C_D, C_M, scale)
+    return _a3(f), _a3(m)
+
+
+@njit(cache=True, inline="always")
+def _allocate(U1, u2, Ainv, max_speed):
+    """Tuple form of :func:`allocate`."""
+    o0 = _alloc1(0, U1, u2, Ainv, max_speed)
+    o1 = _alloc1(1, U1, u2, Ainv, max_speed)
+    o2 = _alloc1(2, U1, u2, Ainv, max_speed)
+    o3 = _alloc1(3, U1, u2, Ainv, max_speed)
+    return (o0, o1, o2, o3)
+
+
+@njit(cache=True, inline="always")
+def _alloc1(i, U1, u2, Ainv, max_speed):
+    row = Ainv[i]
+    o2 = row[0] * U1 + row[1] * u2[0] + row[2] * u2[1] + row[3] * u2[2]
+    if o2 < 0.0:  # Eq. (53): a rotor cannot push
+        o2 = 0.0
+    o = math.sqrt(o2)
+    return o if o < max_speed else max_speed
 
 
 @njit(cache=True)
@@ -109,13 +137,4 @@ def allocate(U1, u2, Ainv, max_speed):
     ``Omega_i^2 = (A^-1 [U1, u2])_i``, clipped at 0 (a rotor cannot push), then
     ``Omega_i = sqrt(Omega_i^2)`` limited to ``max_speed``.
     """
-    Om = np.empty(4)
-    for i in range(4):
-        o2 = Ainv[i, 0] * U1 + Ainv[i, 1] * u2[0] + Ainv[i, 2] * u2[1] + Ainv[i, 3] * u2[2]
-        if o2 < 0.0:
-            o2 = 0.0
-        o = math.sqrt(o2)
-        if o > max_speed:
-            o = max_speed
-        Om[i] = o
-    return Om
+    return _a4(_allocate(U1, u2, Ainv, max_speed))

@@ -25,11 +25,12 @@ import numpy as np
 from numba import njit
 
 from ..codes import AIRSPEED_FIXED, AIRSPEED_MEAN_WIND, LAW_LOG
+from .quat import _a3
 
 SQRT3 = math.sqrt(3.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def schedule_eval(t, ends, v0, rate):
     """Value of a piecewise-linear schedule at time ``t``.
 
@@ -37,7 +38,7 @@ def schedule_eval(t, ends, v0, rate):
     ``v0[k] + rate[k] (t - start_k)``.  Times past the last end use the last piece (the
     Python layer checks that the schedule covers the run).
     """
-    n = ends.shape[0]
+    n = len(ends)
     start = 0.0
     for k in range(n):
         if t < ends[k] or k == n - 1:
@@ -46,25 +47,28 @@ def schedule_eval(t, ends, v0, rate):
     return v0[n - 1]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def shear_speed(W_z0, z, z0, alpha, min_height):
     """Eq. (41): ``W(z) = W_z0 (z / z0)^alpha`` with ``z`` clamped to ``min_height``."""
     zc = z if z > min_height else min_height
     return W_z0 * (zc / z0) ** alpha  # Eq. (41)
 
 
-@njit(cache=True)
-def mean_wind_E(wind, t, z):
-    """Mean wind vector in E at time ``t`` and height ``z`` (Eqs. 39-41)."""
-    out = np.zeros(3)
+@njit(cache=True, inline="always")
+def _mean_wind(wind, t, z):
+    """Tuple form of :func:`mean_wind_E`."""
     if not wind.enabled:
-        return out
+        return (0.0, 0.0, 0.0)
     W0 = schedule_eval(t, wind.sp_end, wind.sp_v0, wind.sp_rate)
     gam = schedule_eval(t, wind.dir_end, wind.dir_v0, wind.dir_rate)
     W = shear_speed(W0, z, wind.z0, wind.alpha, wind.min_height)
-    out[0] = W * math.cos(gam)  # Eqs. (39)-(40): R_gamma [W, 0, 0]
-    out[1] = W * math.sin(gam)
-    return out
+    return (W * math.cos(gam), W * math.sin(gam), 0.0)  # Eqs. (39)-(40): R_gamma [W, 0, 0]
+
+
+@njit(cache=True)
+def mean_wind_E(wind, t, z):
+    """Mean wind vector in E at time ``t`` and height ``z`` (Eqs. 39-41)."""
+    return _a3(_mean_wind(wind, t, z))
 
 
 @njit(cache=True)
@@ -161,6 +165,14 @@ def _second_order_step(z1, z2, beta_h, na, nb):
     return z1n, z2n
 
 
+@njit(cache=True, inline="always")
+def _dryden_core(s, V, Lu, Lv, Lw, h, n0, n1, n2, n3, n4):
+    a = math.exp(-V * h / Lu)  # Eq. (42), AR(1)
+    s[0] = a * s[0] + math.sqrt(-math.expm1(-2.0 * V * h / Lu)) * n0
+    s[1], s[2] = _second_order_step(s[1], s[2], V * h / (2.0 * Lv), n1, n2)  # Eq. (43)
+    s[3], s[4] = _second_order_step(s[3], s[4], V * h / (2.0 * Lw), n3, n4)  # Eq. (44)
+
+
 @njit(cache=True)
 def dryden_step(s, V, Lu, Lv, Lw, h, n5):
     """Advance the normalised Dryden state ``s`` by ``h`` seconds, exactly, in place.
@@ -169,22 +181,27 @@ def dryden_step(s, V, Lu, Lv, Lw, h, n5):
     ``L / V``: ``u`` (Eq. 42) has pole ``V / L_u``; ``v`` and ``w`` (Eqs. 43-44) a double
     pole at ``V / (2 L)``.  ``n5`` are five independent standard normals.
     """
-    a = math.exp(-V * h / Lu)  # Eq. (42), AR(1)
-    s[0] = a * s[0] + math.sqrt(-math.expm1(-2.0 * V * h / Lu)) * n5[0]
-    s[1], s[2] = _second_order_step(s[1], s[2], V * h / (2.0 * Lv), n5[1], n5[2])  # Eq. (43)
-    s[3], s[4] = _second_order_step(s[3], s[4], V * h / (2.0 * Lw), n5[3], n5[4])  # Eq. (44)
+    _dryden_core(s, V, Lu, Lv, Lw, h, n5[0], n5[1], n5[2], n5[3], n5[4])
+
+
+@njit(cache=True)
+def dryden_step_row(s, V, Lu, Lv, Lw, h, noise, k):
+    """:func:`dryden_step` driven by row ``k`` of a noise table (no slice is made)."""
+    _dryden_core(s, V, Lu, Lv, Lw, h, noise[k, 0], noise[k, 1], noise[k, 2], noise[k, 3], noise[k, 4])
+
+
+@njit(cache=True, inline="always")
+def _dryden_output(s, su, sv, sw):
+    """Tuple form of :func:`dryden_output`."""
+    c1 = 0.5 * (1.0 - SQRT3)
+    c2 = 0.5 * SQRT3
+    return (su * s[0], sv * (c1 * s[1] + c2 * s[2]), sw * (c1 * s[3] + c2 * s[4]))
 
 
 @njit(cache=True)
 def dryden_output(s, su, sv, sw):
     """Turbulence velocity ``[u, v, w]`` (m/s) from the normalised state and intensities."""
-    out = np.empty(3)
-    c1 = 0.5 * (1.0 - SQRT3)
-    c2 = 0.5 * SQRT3
-    out[0] = su * s[0]
-    out[1] = sv * (c1 * s[1] + c2 * s[2])
-    out[2] = sw * (c1 * s[3] + c2 * s[4])
-    return out
+    return _a3(_dryden_output(s, su, sv, sw))
 
 
 @njit(cache=True)

@@ -1,0 +1,295 @@
+"""``quadwind wind``: sample a scenario's wind at a fixed point, write it and plot it.
+
+The point is a vehicle that is not there: position ``[0, 0, z]``, velocity 0, body axes
+aligned with E (``q = 1``).  The mean wind (Eqs. 39-41) and the Dryden turbulence
+(Eqs. 42-50) are computed by the same kernel functions, in the same order and from the
+same noise (:func:`quadwind.sim.turbulence_noise`) as in a flight, so a seed gives the
+turbulence a vehicle would meet if it stayed at that point.  With the vehicle at rest the
+frozen-turbulence airspeed ``mean-relative`` is the local mean wind speed ``W(z)``
+(floored at ``turbulence.airspeed_floor``).
+
+Output directory: ``wind.parquet`` (columns :data:`WIND_COLUMNS`, units in the field
+metadata), ``meta.json``, and unless ``--no-figure`` ``wind.png`` / ``wind.svg`` in the
+style of the paper's Figure 3.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from .config import Config, ConfigError, SimulationConfig
+from .kernels.wind import (
+    dryden_init,
+    dryden_output,
+    dryden_step,
+    intensities,
+    mean_wind_E,
+    scale_lengths,
+    schedule_eval,
+    shear_speed,
+    turbulence_airspeed,
+)
+
+#: Columns of ``wind.parquet``: (name, unit, description), in order.
+WIND_COLUMNS = (
+    ("t", "s", "time"),
+    ("mean_speed", "m/s", "mean wind speed W(z) at the point (Eq. 41)"),
+    ("direction", "rad", "mean wind direction gamma about E z (Eqs. 39-40)"),
+    ("u", "m/s", "total wind E x: mean + turbulence (Eq. 38 with q = 1)"),
+    ("v", "m/s", "total wind E y: mean + turbulence"),
+    ("w", "m/s", "total wind E z: mean (0) + turbulence"),
+    ("turb_u", "m/s", "Dryden turbulence u (body x = E x)"),
+    ("turb_v", "m/s", "Dryden turbulence v (body y = E y)"),
+    ("turb_w", "m/s", "Dryden turbulence w (body z = E z)"),
+    ("sigma_u", "m/s", "turbulence intensity sigma_u (Eq. 45, times turbulence.scale)"),
+    ("sigma_v", "m/s", "turbulence intensity sigma_v (Eq. 46, times turbulence.scale)"),
+    ("sigma_w", "m/s", "turbulence intensity sigma_w (Eq. 47, times turbulence.scale)"),
+)
+WIND_NAMES = tuple(c[0] for c in WIND_COLUMNS)
+WIND_UNITS = {c[0]: c[1] for c in WIND_COLUMNS}
+NWCOL = len(WIND_COLUMNS)
+
+
+@njit(cache=True)
+def sample_wind(wind, z, dt, n_steps, noise, out):
+    """Fill ``out`` (``n_steps + 1`` rows of :data:`WIND_COLUMNS`) with the wind at height ``z``.
+
+    Mirrors the flight loop (:func:`quadwind.kernels.loop.run_flight`): row ``k`` is time
+    ``k dt``; the turbulence of row ``k`` is the output of the normalised Dryden state
+    scaled by the intensities at ``t_k``; the state then advances over ``dt`` with the
+    scale lengths and airspeed of ``t_k`` and the noise row ``k + 1`` (row 0 draws the
+    stationary initial state).
+    """
+    turb_on = wind.enabled and wind.turb_on
+    ts = np.zeros(5)
+    if turb_on:
+        ts = dryden_init(noise[0])
+    v_E = np.zeros(3)  # the point does not move
+    for k in range(n_steps + 1):
+        t = k * dt
+        row = out[k]
+        row[0] = t
+        vw = mean_wind_E(wind, t, z)
+        if wind.enabled:
+            W0 = schedule_eval(t, wind.sp_end, wind.sp_v0, wind.sp_rate)
+            row[1] = shear_speed(W0, z, wind.z0, wind.alpha, wind.min_height)
+            row[2] = schedule_eval(t, wind.dir_end, wind.dir_v0, wind.dir_rate)
+        else:
+            row[1] = 0.0
+            row[2] = 0.0
+        su = sv = sw = 0.0
+        W_local = 0.0
+        turb = np.zeros(3)
+        if turb_on:
+            # the same expressions as loop.turbulence_params, with v = 0
+            W_local = math.sqrt(vw[0] * vw[0] + vw[1] * vw[1])
+            su, sv, sw = intensities(W_local, z, wind.law, wind.min_height)
+            su *= wind.turb_scale
+            sv *= wind.turb_scale
+            sw *= wind.turb_scale
+            turb = dryden_output(ts, su, sv, sw)
+        for i in range(3):
+            row[3 + i] = vw[i] + turb[i]  # q = 1: body axes are E axes
+            row[6 + i] = turb[i]
+        row[9] = su
+        row[10] = sv
+        row[11] = sw
+        if turb_on and k < n_steps:
+            Lu, Lv, Lw = scale_lengths(z, wind.z0, wind.min_height)
+            V = turbulence_airspeed(wind, vw, v_E, W_local)
+            dryden_step(ts, V, Lu, Lv, Lw, dt, noise[k + 1])
+
+
+def wind_record(cfg: Config, height: float) -> np.ndarray:
+    """The wind of ``cfg`` at height ``height`` over ``cfg.simulation``'s time grid.
+
+    Parameters
+    ----------
+    cfg : Config
+        Scenario; its ``simulation.dt``, ``duration`` and ``seed`` set the grid and noise.
+    height : float
+        Height z of the point, m (clamped to ``wind.min_height`` by the model).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n_steps + 1, len(WIND_COLUMNS))`` array, columns :data:`WIND_NAMES`.
+    """
+    from .sim import build_wind, turbulence_noise
+
+    s = cfg.simulation
+    out = np.empty((s.n_steps + 1, NWCOL))
+    sample_wind(build_wind(cfg), float(height), s.dt, s.n_steps, turbulence_noise(cfg), out)
+    return out
+
+
+def _wind_table(data: np.ndarray, extra_meta: dict):
+    """A pyarrow table of the wind columns, units in field and schema metadata."""
+    import pyarrow as pa
+
+    fields = [
+        pa.field(name, pa.float64(), metadata={"unit": unit, "description": doc})
+        for name, unit, doc in WIND_COLUMNS
+    ]
+    arrays = [pa.array(np.ascontiguousarray(data[:, j])) for j in range(NWCOL)]
+    meta = {"quadwind": json.dumps({"units": WIND_UNITS, **extra_meta}, default=str)}
+    return pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
+
+
+def _check_args(args, cfg: Config) -> tuple[float, float, float]:
+    """Validate ``--height``, ``--duration`` and ``--dt``; return them as floats."""
+    z = float(args.height)
+    if not (math.isfinite(z) and z >= 0):
+        raise ConfigError(
+            f"--height {args.height:g}: must be finite and >= 0 m "
+            f"(heights below wind.min_height = {cfg.wind.min_height:g} m are clamped)"
+        )
+    dur = cfg.simulation.duration if args.duration is None else float(args.duration)
+    if not (math.isfinite(dur) and dur > 0):
+        raise ConfigError(f"--duration {dur:g}: must be finite and > 0 s")
+    dt = cfg.simulation.dt if args.dt is None else float(args.dt)
+    if not (math.isfinite(dt) and 0 < dt <= SimulationConfig.MAX_DT):
+        raise ConfigError(
+            f"--dt {dt:g}: must be > 0 and <= {SimulationConfig.MAX_DT:g} s "
+            "(the flight model's largest step)"
+        )
+    if dt > dur:
+        raise ConfigError(f"--dt {dt:g}: larger than --duration {dur:g}; must be <= it")
+    n = dur / dt
+    if abs(n - round(n)) > 1e-6 * max(1.0, n):
+        raise ConfigError(f"--duration {dur:g}: must be a whole number of steps of --dt {dt:g}")
+    if round(n) > 50_000_000:
+        raise ConfigError(
+            f"--duration {dur:g} / --dt {dt:g} = {round(n)} samples: at most 50,000,000"
+        )
+    return z, dur, dt
+
+
+def plot_wind(data: np.ndarray, title: str, png: Path, svg: Path | None = None) -> None:
+    """Figure in the style of the paper's Figure 3: speed, direction, turbulence vs time.
+
+    Panels: (a) mean speed ``W(z)`` and the magnitude of mean + turbulence, (b) mean
+    direction in degrees, (c)-(e) the turbulence components u, v, w, each on its own axis
+    so that the fast, small w does not hide the slow, large u.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = data[:, 0]
+    total = np.sqrt(data[:, 3] ** 2 + data[:, 4] ** 2 + data[:, 5] ** 2)
+    fig, axs = plt.subplots(
+        5,
+        1,
+        figsize=(8.0, 10.0),
+        sharex=True,
+        constrained_layout=True,
+        gridspec_kw={"height_ratios": [1.4, 1.0, 1.0, 1.0, 1.0]},
+    )
+    ax = axs[0]
+    ax.plot(t, total, lw=0.6, color="tab:blue", label="|mean + turbulence|")
+    ax.plot(t, data[:, 1], lw=1.6, color="k", label="mean W(z)")
+    ax.set_ylabel("wind speed (m/s)")
+    ax.margins(y=0.2)  # headroom for the legend
+    ax.legend(loc="upper right", fontsize=9, ncol=2)
+    ax.set_title(title, fontsize=11)
+    ax = axs[1]
+    ax.plot(t, np.degrees(data[:, 2]), lw=1.6, color="k")
+    ax.set_ylabel("direction γ (deg)")
+    comps = (("u", "tab:blue", 6, 9), ("v", "tab:orange", 7, 10), ("w", "tab:green", 8, 11))
+    for ax, (name, color, j, js) in zip(axs[2:], comps, strict=True):
+        ax.plot(t, data[:, j], lw=0.5, color=color, label=f"turbulence {name}")
+        ax.plot(t, data[:, js], lw=0.9, color="0.3", ls="--", label=f"±σ_{name}")
+        ax.plot(t, -data[:, js], lw=0.9, color="0.3", ls="--")
+        ax.set_ylabel(f"{name} (m/s)")
+        ax.margins(y=0.25)
+        ax.legend(loc="upper right", fontsize=8, ncol=2)
+    axs[-1].set_xlabel("time t (s)")
+    for a in axs:
+        a.grid(True, lw=0.4, alpha=0.5)
+        a.tick_params(labelsize=9)
+    axs[-1].set_xlim(t[0], t[-1])
+    fig.savefig(png, dpi=150)
+    if svg is not None:
+        fig.savefig(svg)
+    plt.close(fig)
+
+
+def run_wind_cli(args) -> int:
+    """``quadwind wind SCENARIO --height Z --duration T [--dt DT] --out DIR ...``.
+
+    Returns 0; input errors raise :class:`quadwind.config.ConfigError` (exit 2), before
+    anything is written.
+    """
+    from .cli import _load
+    from .output import atomic_dir, version
+    from .sim import config_hash
+
+    cfg = _load(args)
+    z, dur, dt = _check_args(args, cfg)
+    if not cfg.wind.enabled:
+        raise ConfigError(
+            f"{args.config}: wind.enabled = false, there is no wind to sample "
+            "(use --set wind.enabled=true)"
+        )
+    # the schedules must cover the sampled duration: Config validates that
+    try:
+        cfg = cfg.replace(**{"simulation.dt": dt, "simulation.duration": dur})
+    except ConfigError as exc:
+        raise ConfigError(f"--duration {dur:g}: {exc}") from None
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    data = wind_record(cfg, z)
+    wall = time.perf_counter() - t0
+    turb = data[:, 6:9]
+    sig = data[:, 9:12]
+    meta = {
+        "quadwind_version": version(),
+        "scenario": cfg.scenario.name,
+        "seed": cfg.simulation.seed,
+        "config_hash": config_hash(cfg),
+        "height": z,
+        "duration": dur,
+        "dt": dt,
+        "rows": int(data.shape[0]),
+        "airspeed": cfg.turbulence.airspeed,
+        "intensity_law": cfg.turbulence.intensity_law,
+        "turbulence": bool(cfg.turbulence.enabled),
+        # the record's sample standard deviations next to the model's rms intensity
+        "sample_sigma": dict(zip(("u", "v", "w"), map(float, turb.std(axis=0)), strict=True)),
+        "model_sigma_rms": dict(
+            zip(("u", "v", "w"), map(float, np.sqrt((sig**2).mean(axis=0))), strict=True)
+        ),
+        "wall_time_s": round(wall, 6),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "command": " ".join(sys.argv) if sys.argv else "",
+    }
+    with atomic_dir(out, args.force) as tmp:
+        import pyarrow.parquet as pq
+
+        tmeta = {k: meta[k] for k in ("scenario", "seed", "height", "dt", "config_hash")}
+        pq.write_table(_wind_table(data, tmeta), tmp / "wind.parquet", compression="zstd")
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+        if not args.no_figure:
+            title = f"{cfg.scenario.name}: wind at z = {z:g} m (seed {cfg.simulation.seed})"
+            plot_wind(data, title, tmp / "wind.png", tmp / "wind.svg")
+    ss, ms = meta["sample_sigma"], meta["model_sigma_rms"]
+    print(
+        f"{cfg.scenario.name}: wind at z = {z:g} m, {data.shape[0]} samples -> {out}; "
+        "sample sigma u/v/w = "
+        + "/".join(f"{ss[c]:.3f}" for c in "uvw")
+        + " m/s (model "
+        + "/".join(f"{ms[c]:.3f}" for c in "uvw")
+        + ")"
+    )
+    return 0
