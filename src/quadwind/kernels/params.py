@@ -5,16 +5,14 @@ structurally, so a kernel compiled once serves every parameter value.  They hold
 arrays on purpose: touching an array member of a tuple inside a kernel costs reference
 counting on every access (measured: ~200 ns per right-hand side), while tuples of floats
 live in registers.  Variable-length data (the open-loop rotor schedule, the noise, the
-log) pass as plain array arguments.  Schedules are padded to :data:`MAX_PIECES`.  The friendly, validated dataclasses
-of :mod:`quadwind.config` build these (see :mod:`quadwind.sim`).  Integer codes select
+log) pass as plain array arguments.  Schedules are padded to :data:`MAX_PIECES`.
+The friendly, validated dataclasses of :mod:`quadwind.config` build these (see :mod:`quadwind.sim`).  Integer codes select
 models inside the hot loop; their names live in :mod:`quadwind.codes`.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
-
-
 
 MAX_PIECES = 16  # pieces of a wind schedule (padded)
 
@@ -96,7 +94,6 @@ class Control(NamedTuple):
     boundary: float  # boundary-layer width of tanh(x / boundary); 1 = the paper
     open_t: object  # float64 array (k,): open-loop rotor schedule start times, s
     open_w: object  # float64 array (k, 4): open-loop rotor speeds, rad/s
-    
 
 
 class Disturbance(NamedTuple):

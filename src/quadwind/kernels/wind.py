@@ -187,7 +187,8 @@ def dryden_step(s, V, Lu, Lv, Lw, h, n5):
 @njit(cache=True)
 def dryden_step_row(s, V, Lu, Lv, Lw, h, noise, k):
     """:func:`dryden_step` driven by row ``k`` of a noise table (no slice is made)."""
-    _dryden_core(s, V, Lu, Lv, Lw, h, noise[k, 0], noise[k, 1], noise[k, 2], noise[k, 3], noise[k, 4])
+    n = noise
+    _dryden_core(s, V, Lu, Lv, Lw, h, n[k, 0], n[k, 1], n[k, 2], n[k, 3], n[k, 4])
 
 
 @njit(cache=True, inline="always")
