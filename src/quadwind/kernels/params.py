@@ -6,8 +6,8 @@ arrays on purpose: touching an array member of a tuple inside a kernel costs ref
 counting on every access (measured: ~200 ns per right-hand side), while tuples of floats
 live in registers.  Variable-length data (the open-loop rotor schedule, the noise, the
 log) pass as plain array arguments.  Schedules are padded to :data:`MAX_PIECES`.
-The friendly, validated dataclasses of :mod:`quadwind.config` build these (see :mod:`quadwind.sim`).  Integer codes select
-models inside the hot loop; their names live in :mod:`quadwind.codes`.
+The validated dataclasses of :mod:`quadwind.config` build these (see :mod:`quadwind.sim`).
+Integer codes select models inside the hot loop; their names live in :mod:`quadwind.codes`.
 """
 
 from __future__ import annotations
