@@ -106,6 +106,7 @@ class VehicleConfig:
     inertia: tuple = _f(
         [], "floatlist", check=_all(_posfinite), doc="[Jx, Jy, Jz] kg m^2; empty = Eq. 8"
     )
+    inertia_factor: float = _f(1.0, check=_posfinite, doc="multiplies J (for dispersions)")
     max_rotor_speed: float = _f(math.inf, check=_pos, doc="rotor speed limit, rad/s (inf = none)")
     motor_time_constant: float = _f(
         0.0, check=_nonnegfinite, doc="first-order motor lag, s (0 = ideal, the paper)"
@@ -119,10 +120,11 @@ class VehicleConfig:
 
     @property
     def J(self) -> tuple[float, float, float]:
+        k = self.inertia_factor
         if self.inertia:
-            return tuple(self.inertia)
+            return tuple(k * j for j in self.inertia)
         m_r, a, b = self.rotor_mass, self.a, self.b
-        return (4 * m_r * a * a, 4 * m_r * b * b, 4 * m_r * (a * a + b * b))  # Eq. (8)
+        return (k * 4 * m_r * a * a, k * 4 * m_r * b * b, k * 4 * m_r * (a * a + b * b))  # Eq. (8)
 
     @property
     def hover_speed(self) -> float:
@@ -155,6 +157,7 @@ class WindConfig:
     direction_deg: tuple = _f(
         0.0, "schedule", doc="gamma(t), deg: a number or a list of pieces (Eqs. 39-40)"
     )
+    speed_factor: float = _f(1.0, check=_nonnegfinite, doc="multiplies the speed schedule")
     z0: float = _f(1.0, check=_posfinite, doc="reference height of the power law, m (Eq. 41)")
     alpha: float = _f(0.143, check=_nonnegfinite, doc="shear exponent (Eq. 41)")
     min_height: float = _f(
@@ -402,6 +405,25 @@ class Config:
         return from_dict(data)
 
 
+def with_values(cfg: Config, values: dict) -> Config:
+    """``cfg`` with ``{"section.key": value}`` applied, each value validated like a file's.
+
+    Faster than :meth:`Config.replace` (no round trip through dicts): used per run of a
+    batch.
+    """
+    by_sec: dict[str, dict] = {}
+    for dotted, v in values.items():
+        sec, _, key = dotted.partition(".")
+        if sec not in SECTIONS:
+            raise ConfigError(f"{dotted}: unknown section [{sec}]")
+        fields = {f.name: f for f in dataclasses.fields(SECTIONS[sec]) if f.init}
+        if key not in fields:
+            raise ConfigError(f"{dotted}: unknown key; valid keys in [{sec}]: {', '.join(fields)}")
+        by_sec.setdefault(sec, {})[key] = _coerce(sec, key, fields[key], v)
+    secs = {sec: dataclasses.replace(getattr(cfg, sec), **kv) for sec, kv in by_sec.items()}
+    return dataclasses.replace(cfg, **secs)
+
+
 def _check_schedule_nonneg(pieces, dur):
     t0 = 0.0
     for i, pc in enumerate(pieces):
@@ -592,10 +614,8 @@ def _check_dispersions(data: dict) -> dict:
                 f"dispersions.{key}: must name a parameter as 'section.key', e.g. 'vehicle.mass'"
             )
         fields = {f.name: f for f in dataclasses.fields(SECTIONS[sec])}
-        if name not in fields or fields[name].metadata.get("kind") not in ("float", "gain", "vec"):
-            numeric = [
-                n for n, f in fields.items() if f.metadata.get("kind") in ("float", "gain", "vec")
-            ]
+        if name not in fields or fields[name].metadata.get("kind") not in ("float", "gain"):
+            numeric = [n for n, f in fields.items() if f.metadata.get("kind") in ("float", "gain")]
             raise ConfigError(
                 f"dispersions.{key}: not a numeric parameter; numeric keys in [{sec}]: "
                 f"{', '.join(numeric)}"
@@ -648,11 +668,11 @@ def from_dict(data: dict) -> Config:
 
 def _set_dotted(data: dict, dotted: str, value: Any) -> None:
     sec, dot, key = dotted.partition(".")
-    if not dot or not key or "." in key:
-        raise ConfigError(f"--set {dotted}: must be section.key=value, e.g. simulation.dt=0.001")
-    if sec == "dispersions":
+    if sec == "dispersions" and key:
         data.setdefault("dispersions", {})[key] = value
         return
+    if not dot or not key or "." in key:
+        raise ConfigError(f"--set {dotted}: must be section.key=value, e.g. simulation.dt=0.001")
     if sec not in SECTIONS:
         raise ConfigError(
             f"--set {dotted}: unknown section [{sec}]; valid sections: {', '.join(SECTIONS)}"

@@ -103,7 +103,7 @@ def _schedule_arrays(pieces, factor=1.0):
 def build_wind(cfg: Config) -> Wind:
     w = cfg.wind
     tb = cfg.turbulence
-    se, sv, sr = _schedule_arrays(w.speed)
+    se, sv, sr = _schedule_arrays(w.speed, w.speed_factor)
     de, dv, dr = _schedule_arrays(w.direction_deg, math.pi / 180.0)
     return Wind(
         enabled=bool(w.enabled),

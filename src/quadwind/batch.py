@@ -1,0 +1,266 @@
+"""Batched Monte-Carlo: N flights in parallel, per-run seeds and dispersions, metrics.
+
+Seeds
+    Run ``i`` of a batch with base seed ``S`` uses the child ``SeedSequence(S).spawn(N)[i]``
+    (spawn key ``(i,)``, independent of ``N``).  From it come the run's turbulence seed
+    (a 63-bit integer: ``quadwind run ... --seed <run_seed>`` replays the run alone) and,
+    from a generator seeded with the same child, the run's dispersed parameters.  Run ``i``
+    is therefore the same whatever ``N``, the chunking or the thread count.
+
+Dispersions
+    ``[dispersions]`` maps ``"section.key"`` to ``{normal = [mean, sd]}``,
+    ``{uniform = [low, high]}`` or ``{lognormal = [mu, sigma]}``; a draw for a per-axis gain
+    applies to all three axes.  Useful keys: ``vehicle.mass``, ``vehicle.inertia_factor``,
+    ``wind.speed_factor``, ``aero.scale``, ``rsmc.delta_p`` ...  A draw outside a
+    parameter's valid range is an error for that run only (the run is marked ``invalid``).
+
+Parallelism
+    Worker threads call the numba kernel, which releases the GIL; each thread reuses one
+    log buffer, so memory is bounded by the thread count, not by ``N``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import metrics as metrics_mod
+from .config import Config, ConfigError, with_values
+from .kernels import loop
+from .sim import Result, Status, _status_of, kernel_args, n_log_rows, turbulence_noise
+
+
+def run_seeds(seed: int, n_runs: int, start: int = 0):
+    """Children ``start .. start + n_runs - 1`` of ``SeedSequence(seed)`` and their run seeds."""
+    root = np.random.SeedSequence(seed)
+    kids = [
+        np.random.SeedSequence(root.entropy, spawn_key=(i,), pool_size=root.pool_size)
+        for i in range(start, start + n_runs)
+    ]
+    seeds = [int(k.generate_state(1, np.uint64)[0] >> np.uint64(1)) for k in kids]
+    return kids, seeds
+
+
+def draw_dispersions(spec: dict, child: np.random.SeedSequence) -> dict:
+    """One run's dispersed parameters, drawn in the sorted order of the keys."""
+    if not spec:
+        return {}
+    rng = np.random.Generator(np.random.PCG64(child))
+    out = {}
+    for key in sorted(spec):
+        ((dist, (a, b)),) = spec[key].items()
+        if dist == "normal":
+            v = rng.normal(a, b)
+        elif dist == "uniform":
+            v = rng.uniform(a, b)
+        else:
+            v = rng.lognormal(a, b)
+        out[key] = float(v)
+    return out
+
+
+def run_config(base: Config, child, run_seed: int) -> tuple[Config, dict]:
+    """The config of one batch run: dispersions applied and the run's seed set."""
+    disp = draw_dispersions(base.dispersions, child)
+    values = dict(disp)
+    values["simulation.seed"] = run_seed
+    return with_values(base, values), disp
+
+
+@dataclass
+class BatchResult:
+    """Outcome of :func:`simulate_batch`.
+
+    ``metrics`` maps each metric name (see :mod:`quadwind.metrics`) and ``run``, ``seed``,
+    ``wall_time`` and every dispersed parameter to an array of length ``n_runs``.
+    ``timeseries`` holds one decimated :class:`~quadwind.sim.Result` per run if asked.
+    """
+
+    metrics: dict
+    n_runs: int
+    seed: int
+    wall_time: float
+    timeseries: list | None = None
+    configs: list = field(default_factory=list, repr=False)
+
+    def table(self):
+        """The metrics as a ``pyarrow.Table``."""
+        import pyarrow as pa
+
+        return pa.table({k: pa.array(v) for k, v in self.metrics.items()})
+
+
+def _one_run(cfg: Config, buf: np.ndarray):
+    args = kernel_args(cfg)
+    noise = turbulence_noise(cfg)
+    code, nrow, fail_time = loop.run_flight(*args, noise, buf)
+    return buf[:nrow], _status_of(code, fail_time)
+
+
+def simulate_batch(
+    config: Config,
+    n_runs: int,
+    seed: int | None = None,
+    *,
+    threads: int = 0,
+    keep_timeseries: bool = False,
+    keep_every: int = 100,
+    start: int = 0,
+    progress=None,
+) -> BatchResult:
+    """Fly ``n_runs`` flights of ``config`` that differ in seed and dispersions.
+
+    Parameters
+    ----------
+    config : Config
+        Base configuration; its ``[dispersions]`` table says what varies per run.
+    n_runs : int
+        Number of runs.
+    seed : int, optional
+        Base seed (default ``config.simulation.seed``).
+    threads : int
+        Worker threads (0 = all cores).
+    keep_timeseries : bool
+        Keep each run's time series, decimated by ``keep_every`` rows.
+    start : int
+        Index of the first run (a chunk of a larger batch: runs ``start .. start+n-1``).
+    progress : callable, optional
+        Called with 1 after each finished run.
+
+    Returns
+    -------
+    BatchResult
+    """
+    if not isinstance(config, Config):
+        raise ConfigError(f"simulate_batch() needs a quadwind Config, got {type(config).__name__}")
+    if n_runs < 1:
+        raise ConfigError(f"n_runs = {n_runs}: must be >= 1")
+    if keep_every < 1:
+        raise ConfigError(f"keep_every = {keep_every}: must be >= 1")
+    seed = config.simulation.seed if seed is None else int(seed)
+    if seed < 0:
+        raise ConfigError(f"seed = {seed}: must be >= 0")
+    threads = threads or (os.cpu_count() or 1)
+    kids, seeds = run_seeds(seed, n_runs, start)
+    disp_keys = sorted(config.dispersions)
+    rows: list = [None] * n_runs
+    kept: list = [None] * n_runs if keep_timeseries else None
+    cfgs: list = [None] * n_runs
+    local = threading.local()
+    nrows = n_log_rows(config)
+
+    def work(i):
+        t0 = time.perf_counter()
+        try:
+            cfg, disp = run_config(config, kids[i], seeds[i])
+        except ConfigError as exc:
+            m = {k: math.nan for k in metrics_mod.NUMERIC_METRICS}
+            m["status"] = "invalid"
+            m["reason"] = str(exc)
+            rows[i] = (m, {}, 0.0)
+            return
+        buf = getattr(local, "buf", None)
+        if buf is None or buf.shape[0] < nrows:
+            buf = local.buf = np.empty((nrows, loop.NCOL))
+        data, status = _one_run(cfg, buf)
+        m = metrics_mod.compute(
+            data,
+            status.state,
+            status.time,
+            cfg.simulation.duration,
+            cfg.vehicle.hover_speed,
+            cfg.rsmc.delta_p,
+            cfg.rsmc.delta_a,
+        )
+        m["reason"] = status.reason
+        if kept is not None:
+            kept[i] = Result(data=data[::keep_every].copy(), config=cfg, status=status)
+        cfgs[i] = cfg
+        rows[i] = (m, disp, time.perf_counter() - t0)
+
+    def run_and_report(i):
+        work(i)
+        if progress is not None:
+            progress(1)
+
+    t0 = time.perf_counter()
+    if threads == 1:
+        for i in range(n_runs):
+            run_and_report(i)
+    else:
+        with ThreadPoolExecutor(max_workers=threads) as ex:
+            list(ex.map(run_and_report, range(n_runs)))
+    wall = time.perf_counter() - t0
+
+    out: dict = {
+        "run": np.arange(start, start + n_runs, dtype=np.int64),
+        "seed": np.array(seeds, dtype=np.int64),
+    }
+    for k in disp_keys:
+        out[k] = np.array([r[1].get(k, math.nan) for r in rows], dtype=float)
+    out["status"] = np.array([r[0]["status"] for r in rows], dtype=object)
+    out["reason"] = np.array([r[0].get("reason", "") for r in rows], dtype=object)
+    for k in metrics_mod.NUMERIC_METRICS:
+        out[k] = np.array([r[0][k] for r in rows], dtype=float)
+    out["wall_time"] = np.array([r[2] for r in rows], dtype=float)
+    return BatchResult(
+        metrics=out, n_runs=n_runs, seed=seed, wall_time=wall, timeseries=kept, configs=cfgs
+    )
+
+
+def replay_command(scenario: str, run_seed: int, disp: dict, extra_sets=()) -> str:
+    """The ``quadwind run`` command that replays one batch run alone."""
+    parts = ["quadwind", "run", scenario, "--seed", str(run_seed)]
+    for k, v in list(extra_sets) + sorted(disp.items()):
+        parts += ["--set", f"{k}={v!r}" if isinstance(v, float) else f"{k}={v}"]
+    parts += ["--out", "replay"]
+    return " ".join(parts)
+
+
+def run_batch_cli(args) -> int:
+    from .cli import _load
+    from .output import atomic_dir, write_run_files
+    from .progress import Progress
+
+    if args.runs < 1:
+        raise ConfigError(f"--runs {args.runs}: must be >= 1")
+    if args.threads < 0:
+        raise ConfigError(f"--threads {args.threads}: must be >= 0")
+    cfg = _load(args)
+    bar = Progress(args.runs, "runs", enabled=not args.no_progress)
+    with atomic_dir(args.out, args.force) as tmp:
+        res = simulate_batch(
+            cfg,
+            args.runs,
+            threads=args.threads,
+            keep_timeseries=args.keep_timeseries,
+            keep_every=args.keep_every,
+            progress=bar.update,
+        )
+        bar.close()
+        import pyarrow.parquet as pq
+
+        pq.write_table(res.table(), tmp / "runs.parquet")
+        if res.timeseries is not None:
+            ts = tmp / "timeseries"
+            ts.mkdir()
+            for i, r in enumerate(res.timeseries):
+                if r is not None:
+                    d = ts / f"run_{i:06d}"
+                    d.mkdir()
+                    write_run_files(d, r)
+    n_bad = int(np.sum(res.metrics["status"] != "ok"))
+    print(
+        f"{args.runs} runs in {res.wall_time:.2f} s ({args.runs / res.wall_time:.1f} runs/s), "
+        f"{n_bad} not ok -> {args.out}/runs.parquet"
+    )
+    return 0
+
+
+__all__ = ["BatchResult", "Status", "simulate_batch", "run_seeds", "replay_command"]
