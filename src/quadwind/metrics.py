@@ -5,9 +5,11 @@ or the raw log array), so they can be recomputed from any ``timeseries.parquet``
 
 Definitions
 -----------
+``t_enter``
+    First time the position error is below ``tol`` (default 1 m); NaN if never.
 ``t_converge``
-    First time after which the position error stays below ``tol`` (default 1 m) for the
-    rest of the run; NaN if it never does.
+    First time after which the position error stays below ``tol`` for the rest of the
+    run; NaN if it never does (strict: one late excursion moves it).
 ``*_after_conv`` / ``*_after20``
     Statistics over ``t >= t_converge`` / ``t >= 20 s`` (NaN if that window is empty).
 ``effort``
@@ -33,9 +35,13 @@ from .sim import COLUMN_NAMES
 
 _IDX = {n: i for i, n in enumerate(COLUMN_NAMES)}
 
+#: Bumped whenever a definition below changes, so cached metrics are recomputed.
+METRICS_VERSION = 2
+
 METRIC_COLUMNS = (
     "status",
     "diverged_at",
+    "t_enter",
     "t_converge",
     "rms_pos_after_conv",
     "max_pos_after_conv",
@@ -103,6 +109,8 @@ def compute(data, status_state, diverged_at, duration, hover_speed, delta_p, del
     T = data[:, _IDX["T_x"] : _IDX["T_x"] + 3]
     ok = status_state == "ok"
     tc = time_to_converge(t, pe, tol) if ok else math.nan
+    inside = np.nonzero(pe < tol)[0]
+    t_enter = float(t[inside[0]]) if inside.size else math.nan
     conv = t >= tc if math.isfinite(tc) else np.zeros(t.size, bool)
     a20 = t >= 20.0
     rmax = rot.max(axis=1) if rot.size else rot
@@ -118,6 +126,7 @@ def compute(data, status_state, diverged_at, duration, hover_speed, delta_p, del
     m = {
         "status": status_state,
         "diverged_at": float(diverged_at) if not ok else math.nan,
+        "t_enter": t_enter,
         "t_converge": tc,
         "rms_pos_after_conv": _rms(pe[conv]),
         "max_pos_after_conv": _stat(pe[conv], np.max),

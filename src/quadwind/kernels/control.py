@@ -25,8 +25,12 @@ RSMC (Eqs. 64-78 as corrected in NOTES.md and docs/interpretations.md)
     ``zeta = w_e + La sgn(p0) p`` (Eq. 72),
     ``u2 = J [-Keta_a s(zeta) - Ksig_a zeta - Kdel_a s(zeta) - La/2 sgn(p0) (p0 I + [p]x) w_e
     + R_e^T w_d' - w_e x (R_e^T w_d)] + w x J w`` (Eq. 78, exact form), which makes
-    ``zeta' = -Keta_a s(zeta) - Ksig_a zeta - Kdel_a s(zeta) + T`` hold exactly.  ``s`` is
-    ``tanh(x / boundary)`` (the paper, boundary 1) or ``sgn``.
+    ``zeta' = -Keta_a s(zeta) - Ksig_a zeta - Kdel_a s(zeta) + T`` hold exactly *when
+    ``w_d`` is the true body rate of the actual ``q_d``*.  With the feed-forward ``w_d``
+    (default) the actual ``q_d`` also moves with the feedback in ``u1``, which leaves the
+    residual ``eps x (R_e^T w_d) + La/2 sgn(p0) (p0 I + [p]x) eps``,
+    ``eps = R_e^T (w_d - Omega_d)``; tests/test_control.py checks the identity with that
+    term measured.  ``s`` is ``tanh(x / boundary)`` (the paper, boundary 1) or ``sgn``.
 """
 
 from __future__ import annotations
