@@ -157,13 +157,15 @@ def simulate_batch(
 
     def work(i):
         t0 = time.perf_counter()
+        disp = draw_dispersions(config.dispersions, kids[i])
         try:
-            cfg, disp = run_config(config, kids[i], seeds[i])
+            cfg = with_values(config, {**disp, "simulation.seed": seeds[i]})
         except ConfigError as exc:
+            # an out-of-range draw spoils this run only; its values are kept to show why
             m = {k: math.nan for k in metrics_mod.NUMERIC_METRICS}
             m["status"] = "invalid"
             m["reason"] = str(exc)
-            rows[i] = (m, {}, 0.0)
+            rows[i] = (m, disp, 0.0)
             return
         buf = getattr(local, "buf", None)
         if buf is None or buf.shape[0] < nrows:

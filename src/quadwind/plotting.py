@@ -89,7 +89,9 @@ def fig_wind(ts: dict, title: str, out: Path, name: str):
     axs[0].legend(loc="upper right")
     axs[1].plot(t, np.degrees(ts["wind_dir"]), color="k")
     axs[1].set_ylabel("direction gamma (deg)")
-    for c, lab in zip(("turb_u", "turb_v", "turb_w"), ("u (body x)", "v (body y)", "w (body z)")):
+    for c, lab in zip(
+        ("turb_u", "turb_v", "turb_w"), ("u (body x)", "v (body y)", "w (body z)"), strict=True
+    ):
         axs[2].plot(t, ts[c], lw=0.6, label=lab)
     axs[2].set_ylabel("turbulence (m/s)")
     axs[2].set_xlabel("time (s)")
@@ -120,7 +122,7 @@ def fig_states(runs: dict, title: str, out: Path, name: str):
     plt = _plt()
     fig, axs = plt.subplots(3, 2, figsize=(12, 8), sharex=True)
     ref = runs.get("rsmc") or next(iter(runs.values()))
-    for j, (c, lab) in enumerate(zip("xyz", ("x (m)", "y (m)", "z (m)"))):
+    for j, (c, lab) in enumerate(zip("xyz", ("x (m)", "y (m)", "z (m)"), strict=True)):
         ax = axs[j, 0]
         ax.plot(ref["t"], ref[f"{c}_d"], color=COLORS["desired"], lw=1.6, label="desired")
         for who, ts in runs.items():

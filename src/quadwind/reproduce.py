@@ -118,10 +118,10 @@ def _toml_literal(v) -> str:
 
 
 def plan(seed: int = 1, quick: bool = False) -> list[RunSpec]:
-    """The runs of the study (``quick``: 20 s, three variants, two seeds, short dt check)."""
+    """The runs of the study (``quick``: 30 s, three variants, two seeds, short dt check)."""
     runs: list[RunSpec] = []
     if quick:
-        dur, variants, nseeds, dts = 20.0, ("paper", "thrust-projected", "aero-0.1"), 2, DT_STUDY
+        dur, variants, nseeds, dts = 30.0, ("paper", "thrust-projected", "aero-0.1"), 2, DT_STUDY
     else:
         dur, variants, nseeds, dts = None, tuple(VARIANTS), N_SEEDS, DT_STUDY
     for sc in SCENARIOS:
@@ -565,6 +565,49 @@ def _seed_stats(rows, sc, ctrl, variant, metric):
     )
 
 
+INTERPRETATIONS = (
+    (
+        "`controller.thrust`",
+        "`norm`: U1 = \\|f\\| (Eq. 52)",
+        "`projected`",
+        "thrust-magnitude-eq-52",
+    ),
+    (
+        "`controller.w_d`",
+        "`feedforward` (path's feed-forward attitude)",
+        "`numerical`, `zero`",
+        "desired-body-rate-w_d",
+    ),
+    ("`aero.scale`", "1 (Eqs. 14-15 as printed)", "any >= 0", "aerodynamic-scale"),
+    (
+        "`turbulence.intensity_law`",
+        "`notes` (our reading of Eqs. 45-47)",
+        "`log`",
+        "turbulence-intensities-eqs-45-47",
+    ),
+    (
+        "`turbulence.airspeed`",
+        "`mean-relative`, floor 1 m/s",
+        "`mean-wind`, `fixed`",
+        "turbulence-airspeed",
+    ),
+    (
+        "Scenario 2 direction after 60 s",
+        "`paper-s2`: pi/180 (90 - t) as printed",
+        "`paper-s2-continuous`",
+        "scenario-2",
+    ),
+    ("`controller.switch`", "`tanh` (paper)", "`sgn`", "rsmc-attitude-law-eq-78"),
+    ("`controller.rate`", "every RK4 step (zero-order hold)", "any rate in Hz", "control-rate"),
+    ("`wind.min_height`", "0.1 m", "> 0", "height-clamp"),
+)
+
+
+def _header(a, *names):
+    a("| " + " | ".join(names) + " |")
+    a("|" + "---|" * len(names))
+
+
 def write_report(out: Path, rows, claims, seed, quick, figures) -> None:
     from . import __version__
 
@@ -591,8 +634,7 @@ def write_report(out: Path, rows, claims, seed, quick, figures) -> None:
     )
 
     a("## Verdicts\n")
-    a("| claim | paper | measured (variant `paper`, seed %d) | seeds | verdict |" % seed)
-    a("|---|---|---|---|---|")
+    _header(a, "claim", "paper", f"measured (variant `paper`, seed {seed})", "seeds", "verdict")
     for c in claims:
         a(f"| {c.text} | {c.paper} | {c.measured} | {c.spread} | **{c.verdict}** |")
     a("")
@@ -613,33 +655,25 @@ def write_report(out: Path, rows, claims, seed, quick, figures) -> None:
     )
     a("| option | default (the `paper` variant) | alternatives | docs |")
     a("|---|---|---|---|")
-    a(
-        f"| `controller.thrust` | `norm`: U1 = \\|f\\| (Eq. 52) | `projected` | [{DOCS}#thrust-magnitude-eq-52] |"
-    )
-    a(
-        f"| `controller.w_d` | `feedforward` (path's feed-forward attitude) | `numerical`, `zero` | [{DOCS}#desired-body-rate-w_d] |"
-    )
-    a(f"| `aero.scale` | 1 (Eqs. 14-15 as printed) | any >= 0 | [{DOCS}#aerodynamic-scale] |")
-    a(
-        f"| `turbulence.intensity_law` | `notes` (our reading of Eqs. 45-47) | `log` | [{DOCS}#turbulence-intensities-eqs-45-47] |"
-    )
-    a(
-        f"| `turbulence.airspeed` | `mean-relative`, floor 1 m/s | `mean-wind`, `fixed` | [{DOCS}#turbulence-airspeed] |"
-    )
-    a(
-        f"| Scenario 2 direction after 60 s | `paper-s2`: pi/180 (90 - t) as printed | `paper-s2-continuous` | [{DOCS}#scenario-2] |"
-    )
-    a(f"| `controller.switch` | `tanh` (paper) | `sgn` | [{DOCS}#rsmc-attitude-law-eq-78] |")
-    a(
-        f"| `controller.rate` | every RK4 step (zero-order hold) | any rate in Hz | [{DOCS}#control-rate] |"
-    )
+    for opt, default, alt, anchor in INTERPRETATIONS:
+        a(f"| {opt} | {default} | {alt} | [{DOCS}#{anchor}](../{DOCS}#{anchor}) |")
     a("")
 
     a("## Variants (default seed)\n")
-    a(
-        "| scenario | controller | variant | what it changes | status | t_conv (s) | RMS err >20 s (m) | peak rotor (rad/s) | peak after conv. | max\\|D\\| | max\\|T\\| |"
+    _header(
+        a,
+        "scenario",
+        "controller",
+        "variant",
+        "what it changes",
+        "status",
+        "within 1 m at (s)",
+        "RMS err >20 s (m)",
+        "peak rotor (rad/s)",
+        "peak >20 s",
+        "max\\|D_i\\| (m/s^2)",
+        "max\\|T_i\\| (rad/s^2)",
     )
-    a("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in sorted(
         (r for r in rows if r["study"] == "main" and r["seed"] == seed),
         key=lambda r: (r["scenario"], r["controller"], list(VARIANTS).index(r["variant"])),
@@ -649,19 +683,17 @@ def write_report(out: Path, rows, claims, seed, quick, figures) -> None:
         mT = max(r["max_T_x"], r["max_T_y"], r["max_T_z"])
         a(
             f"| {r['scenario']} | {r['controller']} | `{r['variant']}` | "
-            f"{VARIANTS[r['variant']][1]} | {st} | {_f(r['t_converge'])} | "
+            f"{VARIANTS[r['variant']][1]} | {st} | {_f(r['t_enter'])} | "
             f"{_f(r['rms_pos_after20'])} | {_f(r['peak_rotor'], '', 4)} | "
-            f"{_f(r['peak_rotor_after_conv'], '', 4)} | {_f(mD)} | {_f(mT)} |"
+            f"{_f(r['peak_rotor_after20'], '', 4)} | {_f(mD)} | {_f(mT)} |"
         )
     a("")
 
     a("## Spread over seeds\n")
-    a(
-        "Mean +- standard deviation [min, max] over the seeds of each headline run "
-        "(seeds %d..%d).\n" % (seed, seed + (2 if quick else N_SEEDS) - 1)
-    )
-    a("| scenario | controller | variant | RMS err >20 s (m) | peak rotor (rad/s) | t_conv (s) |")
-    a("|---|---|---|---|---|---|")
+    last = seed + (2 if quick else N_SEEDS) - 1
+    a(f"Mean +- standard deviation [min, max] over seeds {seed}..{last} of each headline run.\n")
+    cols = ("RMS err >20 s (m)", "peak rotor (rad/s)", "within 1 m at (s)")
+    _header(a, "scenario", "controller", "variant", *cols)
     for sc in SCENARIOS:
         for c in CONTROLLERS:
             for v in SPREAD_VARIANTS:
@@ -670,16 +702,14 @@ def write_report(out: Path, rows, claims, seed, quick, figures) -> None:
                 a(
                     f"| {sc} | {c} | `{v}` | {_seed_stats(rows, sc, c, v, 'rms_pos_after20')} | "
                     f"{_seed_stats(rows, sc, c, v, 'peak_rotor')} | "
-                    f"{_seed_stats(rows, sc, c, v, 't_converge')} |"
+                    f"{_seed_stats(rows, sc, c, v, 't_enter')} |"
                 )
     a("")
 
     a("## Convergence in the step size\n")
     a("Without turbulence (its samples depend on the grid), the same run at three steps:\n")
-    a(
-        "| scenario | controller | dt (s) | status | RMS err >20 s (m) | peak rotor (rad/s) | final pos err (m) |"
-    )
-    a("|---|---|---|---|---|---|---|")
+    cols = ("RMS err >20 s (m)", "peak rotor (rad/s)", "final pos err (m)")
+    _header(a, "scenario", "controller", "dt (s)", "status", *cols)
     for r in sorted(
         (r for r in rows if r["study"] == "dt"),
         key=lambda r: (r["scenario"], r["controller"], -r["dt"]),

@@ -1,0 +1,127 @@
+"""The batched runner: same numbers as single runs, independent of N/chunking/threads,
+divergence isolated per run, the CLI's runs.parquet, and the no-JIT debug path."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+import quadwind
+from quadwind import metrics as metrics_mod
+from quadwind.batch import run_seeds, simulate_batch
+from quadwind.cli import main
+
+
+def _cfg(duration=3.0, **disp):
+    cfg = quadwind.load("paper-s1", [f"simulation.duration={duration}"])
+    if disp:
+        cfg = cfg.replace(**{f"dispersions.{k}": v for k, v in disp.items()})
+    return cfg
+
+
+def test_batch_of_8_equals_8_single_runs_bitwise():
+    cfg = _cfg(**{"vehicle.mass": {"normal": [135.0, 5.0]}})
+    b = simulate_batch(cfg, 8, seed=11, keep_timeseries=True, keep_every=1, threads=2)
+    _, seeds = run_seeds(11, 8)
+    assert list(b.metrics["seed"]) == seeds
+    assert len(set(seeds)) == 8
+    for i in range(8):
+        mass = b.metrics["vehicle.mass"][i]
+        single = quadwind.simulate(
+            cfg.replace(**{"simulation.seed": seeds[i], "vehicle.mass": mass})
+        )
+        assert np.array_equal(single.data, b.timeseries[i].data), i
+        m = metrics_mod.of_result(single)
+        for k in metrics_mod.NUMERIC_METRICS:
+            assert np.array_equal(m[k], b.metrics[k][i], equal_nan=True), (i, k)
+    # the dispersion really varies
+    assert np.std(b.metrics["vehicle.mass"]) > 1.0
+
+
+def test_run_i_is_the_same_whatever_n_chunking_or_threads():
+    cfg = _cfg(2.0, **{"aero.scale": {"uniform": [0.1, 1.0]}})
+    full = simulate_batch(cfg, 6, seed=3, threads=2)
+    chunk = simulate_batch(cfg, 2, seed=3, start=4, threads=1)
+    other_n = simulate_batch(cfg, 5, seed=3, threads=1)
+    for k in ("seed", "aero.scale", "rms_pos_after20", "peak_rotor", "max_D_x", "final_pos_err"):
+        assert np.array_equal(full.metrics[k][4:6], chunk.metrics[k], equal_nan=True), k
+        assert np.array_equal(full.metrics[k][:5], other_n.metrics[k], equal_nan=True), k
+    assert list(chunk.metrics["run"]) == [4, 5]
+
+
+def test_a_diverging_run_does_not_stop_or_corrupt_the_others():
+    # zeta' = -K_sigma zeta + ...: RK4 is stable for K_sigma dt < 2.785, so at dt = 1 ms a
+    # K_sigma above ~2785 1/s makes the attitude loop blow up (a numerical, not physical, limit)
+    cfg = _cfg(2.0, **{"rsmc.sigma_a": {"uniform": [1.0, 5000.0]}})
+    b = simulate_batch(cfg, 10, seed=5, keep_timeseries=True, keep_every=1)
+    status = b.metrics["status"]
+    sig = b.metrics["rsmc.sigma_a"]
+    assert "diverged" in set(status) and "ok" in set(status)
+    assert all(s == "diverged" for s, g in zip(status, sig, strict=True) if g > 3500)
+    assert all(s == "ok" for s, g in zip(status, sig, strict=True) if g < 2000)
+    _, seeds = run_seeds(5, 10)
+    for i in np.nonzero(status == "ok")[0][:2]:
+        single = quadwind.simulate(
+            cfg.replace(**{"simulation.seed": seeds[i], "rsmc.sigma_a": float(sig[i])})
+        )
+        assert single.status.ok
+        assert np.array_equal(single.data, b.timeseries[i].data)
+    for i in np.nonzero(status == "diverged")[0]:
+        assert np.isfinite(b.metrics["diverged_at"][i])
+        assert b.metrics["reason"][i]
+
+
+def test_an_invalid_draw_is_marked_and_the_rest_run():
+    # a normal mass with a huge spread draws negative masses for some runs
+    cfg = _cfg(1.0, **{"vehicle.mass": {"normal": [135.0, 400.0]}})
+    b = simulate_batch(cfg, 12, seed=2)
+    st = b.metrics["status"]
+    bad = st == "invalid"
+    assert bad.any() and (~bad).any()
+    assert all(m <= 0 for m in b.metrics["vehicle.mass"][bad])
+    assert all("vehicle.mass" in r for r in b.metrics["reason"][bad])
+
+
+def test_batch_cli_writes_runs_parquet(tmp_path, capsys):
+    out = tmp_path / "b"
+    args = ["batch", "paper-s1", "--runs", "6", "--out", str(out), "--no-progress"]
+    args += ["--set", "simulation.duration=2", "--keep-timeseries", "--keep-every", "50"]
+    assert main(args) == 0
+    t = pq.read_table(out / "runs.parquet")
+    assert t.num_rows == 6
+    for c in ("run", "seed", "status", *metrics_mod.NUMERIC_METRICS):
+        assert c in t.column_names
+    assert sorted(p.name for p in (out / "timeseries").iterdir())[0] == "run_000000"
+    ts = pq.read_table(out / "timeseries" / "run_000000" / "timeseries.parquet")
+    assert ts.num_rows == 2001 // 50 + 1
+    # bad input: no output left behind
+    bad = tmp_path / "bad"
+    assert main(["batch", "paper-s1", "--runs", "0", "--out", str(bad)]) == 2
+    assert not bad.exists()
+
+
+@pytest.mark.parametrize("kind", ["rsmc"])
+def test_numba_disable_jit_still_runs(kind, tmp_path):
+    code = (
+        "import json, quadwind;"
+        f"c = quadwind.load('paper-s1', ['simulation.duration=0.02', 'controller.kind={kind}']);"
+        "r = quadwind.simulate(c);"
+        "print(json.dumps([r.status.state, r.data[-1].tolist()]))"
+    )
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    p = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    state, last = json.loads(p.stdout.strip().splitlines()[-1])
+    jit = quadwind.simulate(
+        quadwind.load("paper-s1", ["simulation.duration=0.02", f"controller.kind={kind}"])
+    )
+    assert state == "ok"
+    np.testing.assert_allclose(last, jit.data[-1], rtol=1e-12, atol=1e-12)

@@ -1,0 +1,188 @@
+"""``quadwind reproduce``: end to end (quick), verdict logic, byte-stable output, resume."""
+
+from __future__ import annotations
+
+import csv
+import math
+import struct
+
+import pytest
+
+from quadwind import metrics as metrics_mod
+from quadwind import reproduce as rp
+from quadwind.cli import main
+
+
+@pytest.fixture(scope="module")
+def quick_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rq") / "rep"
+    assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def _png_size(path):
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", head[16:24])
+
+
+def test_quick_writes_every_expected_file(quick_dir):
+    for name in ("REPORT.md", "REPORT.html", "metrics.csv"):
+        assert (quick_dir / name).stat().st_size > 0
+    figs = quick_dir / "figures"
+    expected = ["fig4_path", "fig3_wind_paper-s1", "fig3_wind_paper-s2", "summary_aero_scale"]
+    for sc, n5, n6, n7 in (("paper-s1", 5, 6, 7), ("paper-s2", 8, 9, 10)):
+        for v in ("paper", "aero-0.1"):
+            expected += [
+                f"fig{n5}_states_{sc}_{v}",
+                f"fig{n6}_disturbance_{sc}_{v}",
+                f"fig{n7}_rotors_{sc}_{v}",
+            ]
+    for stem in expected:
+        w, h = _png_size(figs / f"{stem}.png")
+        assert w >= 500 and h >= 400, (stem, w, h)
+        assert (figs / f"{stem}.svg").stat().st_size > 1000
+
+
+def test_quick_metrics_rows_and_columns(quick_dir):
+    with (quick_dir / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert tuple(rows[0].keys()) == rp.CSV_COLUMNS
+    specs = rp.plan(1, quick=True)
+    assert sorted(r["run_id"] for r in rows) == sorted(s.run_id for s in specs)
+    for r in rows:
+        run = quick_dir / "runs" / r["run_id"]
+        for f in ("timeseries.parquet", "config.toml", "meta.json", "metrics.json"):
+            assert (run / f).is_file(), (run, f)
+    # the paper's PD diverges: the row says so with a time, and keeps the metrics it has
+    pd = next(r for r in rows if r["run_id"].startswith("paper-s1__pd__paper__s1__"))
+    assert pd["status"] == "diverged" and 0 < float(pd["diverged_at"]) < 30
+
+
+def test_report_names_every_claim_and_links_the_docs(quick_dir):
+    text = (quick_dir / "REPORT.md").read_text()
+    for _key, claim, _paper, _check in rp.CLAIMS:
+        assert claim in text
+    assert "docs/interpretations.md#thrust-magnitude-eq-52" in text
+    assert "quadwind reproduce --out DIR --quick --seed 1" in text
+    html = (quick_dir / "REPORT.html").read_text()
+    assert html.count("data:image/png;base64,") >= 10
+
+
+def test_rerun_reuses_runs_and_metrics_are_byte_identical(quick_dir, capsys):
+    before = (quick_dir / "metrics.csv").read_bytes()
+    # a finished reproduction is not overwritten without --force
+    assert main(["reproduce", "--quick", "--out", str(quick_dir), "--no-progress"]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert main(["reproduce", "--quick", "--out", str(quick_dir), "--no-progress", "--force"]) == 0
+    out = capsys.readouterr().out
+    n = len(rp.plan(1, quick=True))
+    assert f"{n} runs ({n} reused)" in out
+    assert (quick_dir / "metrics.csv").read_bytes() == before
+
+
+def test_interrupted_reproduce_resumes_from_finished_runs(tmp_path, capsys):
+    out = tmp_path / "rep"
+    specs = rp.plan(1, quick=True)
+    (out / "runs").mkdir(parents=True)
+    done = specs[:3]
+    for s in done:  # as if interrupted after three runs
+        rp.execute(s, out / "runs")
+    assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
+    assert f"{len(specs)} runs (3 reused)" in capsys.readouterr().out
+
+
+def _row(sc, ctrl, variant="paper", seed=1, **kw):
+    r = {k: 1.0 for k in metrics_mod.NUMERIC_METRICS}
+    r.update(
+        scenario=sc,
+        controller=ctrl,
+        variant=variant,
+        seed=seed,
+        study="main",
+        status="ok",
+        diverged_at=math.nan,
+        delta_p=0.2,
+        delta_a=0.5,
+    )
+    r.update(kw)
+    return r
+
+
+def _paper_like(variant="paper", seed=1, **over):
+    rows = []
+    for sc in rp.SCENARIOS:
+        rows.append(
+            _row(
+                sc,
+                "rsmc",
+                variant,
+                seed,
+                t_enter=9.0,
+                rms_pos_after20=0.3,
+                peak_rotor=550.0,
+                peak_rotor_after20=280.0,
+                rms_rate_after20=0.18,
+                max_D_x=0.1,
+                max_D_y=0.1,
+                max_D_z=0.1,
+                max_T_x=0.3,
+                max_T_y=0.3,
+                max_T_z=0.3,
+            )
+        )
+        rows[-1].update(over)
+        rows.append(
+            _row(
+                sc,
+                "pd",
+                variant,
+                seed,
+                t_enter=14.0,
+                rms_pos_after20=0.9,
+                peak_rotor=1100.0,
+                rms_rate_after20=0.3,
+            )
+        )
+    return rows
+
+
+def _verdicts(rows):
+    return {c.key: c.verdict for c in rp.evaluate_claims(rows, seed=1)}
+
+
+def test_verdicts_hold_on_metrics_that_match_the_paper():
+    v = _verdicts(_paper_like())
+    assert set(v.values()) == {"holds"}, v
+
+
+def test_verdicts_do_not_hold_when_the_numbers_disagree():
+    rows = _paper_like()
+    for r in rows:
+        if r["controller"] == "rsmc":
+            r.update(t_enter=40.0, max_D_x=3.0, peak_rotor=700.0)
+        else:
+            r.update(status="diverged", diverged_at=0.7)
+    v = _verdicts(rows)
+    assert v["converge"] == "does not hold"
+    assert v["within-delta"] == "does not hold"
+    assert v["rsmc-600"] == "does not hold"
+    assert v["pd-twice"] == "does not hold"
+    # PD diverging does not make RSMC track worse
+    assert v["rsmc-tracks-better"] == "holds"
+
+
+def test_verdict_names_the_variant_under_which_a_claim_holds():
+    rows = _paper_like()
+    for r in rows:
+        r["max_T_y"] = 20.0
+    rows += _paper_like("aero-0.1")
+    v = _verdicts(rows)
+    assert v["within-delta"] == "holds only under variant aero-0.1"
+
+
+def test_seed_spread_is_counted():
+    rows = _paper_like() + _paper_like(seed=2, peak_rotor=650.0)
+    claims = {c.key: c for c in rp.evaluate_claims(rows, seed=1)}
+    assert claims["rsmc-600"].verdict == "holds"
+    assert claims["rsmc-600"].spread == "holds for 1 of 2 seeds"
