@@ -217,9 +217,14 @@ def simulate_batch(
 
 
 def replay_command(scenario: str, run_seed: int, disp: dict, extra_sets=()) -> str:
-    """The ``quadwind run`` command that replays one batch run alone."""
+    """The ``quadwind run`` command that replays one batch run alone.
+
+    ``extra_sets`` are further overrides, as ``"section.key=value"`` strings or
+    ``(key, value)`` pairs; floats are written with ``repr`` so they parse back exactly.
+    """
     parts = ["quadwind", "run", scenario, "--seed", str(run_seed)]
-    for k, v in list(extra_sets) + sorted(disp.items()):
+    pairs = [tuple(e.split("=", 1)) if isinstance(e, str) else tuple(e) for e in extra_sets]
+    for k, v in pairs + sorted(disp.items()):
         parts += ["--set", f"{k}={v!r}" if isinstance(v, float) else f"{k}={v}"]
     parts += ["--out", "replay"]
     return " ".join(parts)

@@ -123,8 +123,9 @@ class VehicleConfig:
         k = self.inertia_factor
         if self.inertia:
             return tuple(k * j for j in self.inertia)
-        m_r, a, b = self.rotor_mass, self.a, self.b
-        return (k * 4 * m_r * a * a, k * 4 * m_r * b * b, k * 4 * m_r * (a * a + b * b))  # Eq. (8)
+        from .kernels.vehicle import inertia_from_arms  # Eq. (8), the one implementation
+
+        return tuple(k * float(j) for j in inertia_from_arms(self.rotor_mass, self.a, self.b))
 
     @property
     def hover_speed(self) -> float:

@@ -1,6 +1,6 @@
 """Desired attitude, quaternion error, PD and RSMC (Eqs. 24-37, 51-53, 62-78).
 
-Desired attitude (Eqs. 28-31, 52)
+Desired attitude (Eqs. 28-31, 52: R_d = R1(i) R2(w) Eq. 29, i Eq. 30, w Eq. 31)
     ``f = u1 - f_g`` is the thrust the rotors must give in E.  ``q_d = i (x) w``: first the
     yaw ``i = [cos(psi_d/2), 0, 0, sin(psi_d/2)]``, then the minimal tilt ``w`` that turns
     body z onto ``a = R1(i)^T f``: ``w = [U + a3, -a2, a1, 0] / sqrt(2 U (U + a3))`` with
@@ -13,8 +13,8 @@ Desired body rate (option ``controller.w_d``)
     ``numerical``: backward differences of the actual ``q_d`` between controller calls.
 
 Errors (Eqs. 24-27, 32-34)
-    ``r_e = r - r_d``, ``v_e = v - r_d'``, ``q_e = q_d* (x) q = [p0, p]``, ``R_e = R_d^T R``,
-    ``w_e = w - R_e^T w_d``, ``p' = 1/2 (p0 I + [p]x) w_e``.
+    ``r_e = r - r_d``, ``v_e = v - r_d'``, ``R_e = R_d^T R`` (32),
+    ``q_e = q_d* (x) q = [p0, p]`` (33), ``w_e = w - R_e^T w_d``, ``p' = 1/2 (p0 I + [p]x) w_e``.
 
 PD (Eqs. 62-63)
     ``u1 = m (-Kp_p r_e - Kd_p v_e)``, ``u2 = J (-Kp_a sgn(p0) p - Kd_a w_e)``.
@@ -93,12 +93,12 @@ def sgn0(x):
 
 @njit(cache=True, inline="always")
 def _yaw_quat(psi):
-    return (math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi))  # Eq. (29)
+    return (math.cos(0.5 * psi), 0.0, 0.0, math.sin(0.5 * psi))  # Eq. (30)
 
 
 @njit(cache=True)
 def yaw_quat(psi):
-    """First desired rotation ``i`` about E z (Eq. 29)."""
+    """First desired rotation ``i`` about E z (Eq. 30)."""
     return _a4(_yaw_quat(psi))
 
 
@@ -116,16 +116,16 @@ def _desired_attitude(f, psi):
     elif U + a3 <= 1e-12 * U:
         w = (0.0, 1.0, 0.0, 0.0)
     else:
-        den = math.sqrt(2.0 * U * (U + a3))  # Eqs. (30)-(31)
+        den = math.sqrt(2.0 * U * (U + a3))  # Eq. (31), the tilt w (our derivation)
         w = ((U + a3) / den, -a2 / den, a1 / den, 0.0)
-    return _qmul(_yaw_quat(psi), w), U  # Eq. (28)
+    return _qmul(_yaw_quat(psi), w), U  # Eq. (29): R_d = R1(i) R2(w)
 
 
 @njit(cache=True)
 def desired_attitude(f, psi):
     """``q_d = i (x) w`` and ``U = |f|`` for thrust vector ``f`` (E) and heading ``psi``.
 
-    Eqs. (28)-(31), (52): ``R_d^T f = [0, 0, U]``.  For ``f`` pointing straight down the
+    Eqs. (29)-(31), (52): ``R_d^T f = [0, 0, U]``.  For ``f`` pointing straight down the
     tilt is a half turn about the yawed x axis; for ``f = 0`` the attitude is level.
     """
     q, U = _desired_attitude(f, psi)
@@ -137,7 +137,7 @@ def _sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _feedforward_rates(f0, f1, f2, psi):
     """Tuple form of :func:`feedforward_rates`."""
     ps, ps1, ps2 = psi[0], psi[1], psi[2]
@@ -217,7 +217,7 @@ def feedforward_rates(f0, f1, f2, psi):
     return _a4(q), _a3(wd), _a3(wdd)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _feedforward_state(traj, t, m, g):
     """Tuple form of :func:`feedforward_state`: ``(rd, psi, q_ff, w_d, w_d')``."""
     rd, psi = _desired(traj, t)
@@ -242,7 +242,7 @@ def feedforward_state(traj, t, m, g):
     return rda, _a3(psi), _a4(q_ff), _a3(wd), _a3(wdd)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _controller(ctrl, veh, traj, x, t, mem, aux):
     """Tuple form of :func:`controller`: returns the commanded rotor speeds as a 4-tuple."""
     m = veh.m
@@ -316,10 +316,10 @@ def _controller(ctrl, veh, traj, x, t, mem, aux):
         wd = (0.0, 0.0, 0.0)
         wdd = (0.0, 0.0, 0.0)
 
-    qe = _qconjmul(qd, q)  # Eq. (32)
+    qe = _qconjmul(qd, q)  # Eq. (33)
     p0 = qe[0]
     p = (qe[1], qe[2], qe[3])
-    Re = _rot(qe)  # Eq. (33): R_e = R_d^T R
+    Re = _rot(qe)  # Eq. (32): R_e = R_d^T R = R(q_e)
     Rwd = _RTv(Re, wd)
     we = _sub(w, Rwd)  # Eq. (34)
     sp0 = sgn0(p0)

@@ -42,8 +42,8 @@ from .control import (
     _open_loop_speeds,
     reference_only,
 )
-from .dynamics import _injected, _motor_advance, _relative_wind, _rk4_into
-from .quat import _euler, _qconjmul, _rot
+from .dynamics import _injected, _motor_advance, _rk4_into
+from .quat import _euler, _qconjmul, _rot, _RTv
 from .vehicle import _aero_wrench
 from .wind import (
     _dryden_output,
@@ -53,7 +53,6 @@ from .wind import (
     intensities,
     scale_lengths,
     schedule_eval,
-    shear_speed,
     turbulence_airspeed,
 )
 
@@ -163,8 +162,11 @@ C_TT = _NAMES.index("T_x")
 
 
 @njit(cache=True)
-def write_row(log, j, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist):
-    """Fill row ``j`` of ``log`` for time ``t`` from the state, rotor speeds and diagnostics."""
+def write_row(log, j, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist, vw):
+    """Fill row ``j`` of ``log`` for time ``t`` from the state, rotor speeds and diagnostics.
+
+    ``vw`` is the mean wind (E) at ``x`` and ``t``, already computed by the loop.
+    """
     row = log[j]
     row[C_T] = t
     for i in range(13):
@@ -196,15 +198,14 @@ def write_row(log, j, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist):
     row[C_AERR] = 2.0 * math.acos(c if c < 1.0 else 1.0)
     row[C_U1] = aux[A_U1]
     R = _rot(q)
-    vw = _mean_wind(wind, t, x[2])
     if wind.enabled:
-        W0 = schedule_eval(t, wind.sp_end, wind.sp_v0, wind.sp_rate)
-        row[C_WS] = shear_speed(W0, x[2], wind.z0, wind.alpha, wind.min_height)
+        row[C_WS] = math.sqrt(vw[0] * vw[0] + vw[1] * vw[1])  # W(z): the mean wind is horizontal
         row[C_WD] = schedule_eval(t, wind.dir_end, wind.dir_v0, wind.dir_rate)
     else:
         row[C_WS] = 0.0
         row[C_WD] = 0.0
-    Wb = _relative_wind(x, t, R, wind, turbB)
+    d = _RTv(R, (vw[0] - x[3], vw[1] - x[4], vw[2] - x[5]))
+    Wb = (d[0] + turbB[0], d[1] + turbB[1], d[2] + turbB[2])  # Eq. (38)
     f_a, m_a = _aero_wrench(Wb, aero.rho, aero.C_D, aero.C_M, aero.scale)
     Dinj, Tinj = _injected(dist, t)
     im = 1.0 / veh.m
@@ -220,12 +221,15 @@ def write_row(log, j, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist):
 
 
 @njit(cache=True)
-def turbulence_params(wind, t, x):
-    """Intensities, scale lengths and airspeed at the vehicle (Eqs. 41, 45-50)."""
-    vw = _mean_wind(wind, t, x[2])
+def turbulence_params(wind, t, x, vw):
+    """Intensities, scale lengths and airspeed at the vehicle (Eqs. 41, 45-50).
+
+    ``vw`` is the mean wind (E) at the vehicle.
+    """
     W_local = math.sqrt(vw[0] * vw[0] + vw[1] * vw[1])
     su, sv, sw = intensities(W_local, x[2], wind.law, wind.min_height)
-    Lu, Lv, Lw = scale_lengths(x[2], wind.z0, wind.min_height)
+    # Eqs. 48-50 are fits with z in metres (z0 = 1 m), not the power law's reference height
+    Lu, Lv, Lw = scale_lengths(x[2], 1.0, wind.min_height)
     V = turbulence_airspeed(wind, vw, x[3:6], W_local)
     k = wind.turb_scale
     return su * k, sv * k, sw * k, Lu, Lv, Lw, V
@@ -276,11 +280,16 @@ def run_flight(veh, aero, wind, ctrl, traj, dist, sim, x0, Om_init, noise, log):
                 Omc = _controller(ctrl, veh, traj, x, t, mem, aux)
         if ideal:
             Om = Omc
+        logging = k % sim.log_every == 0
+        if turb_on or logging:
+            vw = _mean_wind(wind, t, x[2])
+        else:
+            vw = (0.0, 0.0, 0.0)
         if turb_on:
-            su, sv, sw, Lu, Lv, Lw, V = turbulence_params(wind, t, x)
+            su, sv, sw, Lu, Lv, Lw, V = turbulence_params(wind, t, x, vw)
             turbB = _dryden_output(ts, su, sv, sw)
-        if k % sim.log_every == 0:
-            write_row(log, nrow, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist)
+        if logging:
+            write_row(log, nrow, t, x, Om, Omc, aux, veh, aero, wind, turbB, dist, vw)
             nrow += 1
         # guards on the state at t_k (after logging it, so the data up to it is kept)
         d0 = x[0] - aux[A_RD]

@@ -23,7 +23,7 @@ from numba import njit
 from ..codes import TRAJ_CIRCLE, TRAJ_FIGURE8
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _desired(traj, t):
     """Tuple form of :func:`desired`: ``((r_d, r_d', ..., r_d''''), (psi, psi', psi''))``."""
     p = traj.p

@@ -29,7 +29,7 @@ def inertia_from_arms(m_r, a, b):
 
 @njit(cache=True)
 def rotor_positions(a, b):
-    """Rotor positions ``s_i`` in B (Eq. 10), rotor 1 front-right, counter-clockwise."""
+    """Rotor positions ``s_i`` in B (Eqs. 4-7), rotor 1 front-right, counter-clockwise."""
     s = np.empty((4, 3))
     s[0, 0], s[0, 1], s[0, 2] = b, -a, 0.0
     s[1, 0], s[1, 1], s[1, 2] = b, a, 0.0
