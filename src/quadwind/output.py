@@ -27,25 +27,38 @@ def version() -> str:
     return __version__
 
 
-def _to_table(names, data, extra_meta):
+ROW_GROUP = 16384  # rows per Parquet row group: bounds the memory of a write
+
+
+def _schema(names, extra_meta):
     import pyarrow as pa
 
-    fields = []
-    arrays = []
-    for j, name in enumerate(names):
-        meta = {"unit": COLUMN_UNITS.get(name, ""), "description": COLUMN_DOCS.get(name, "")}
-        fields.append(pa.field(name, pa.float64(), metadata=meta))
-        arrays.append(pa.array(np.ascontiguousarray(data[:, j])))
+    fields = [
+        pa.field(
+            n,
+            pa.float64(),
+            metadata={"unit": COLUMN_UNITS.get(n, ""), "description": COLUMN_DOCS.get(n, "")},
+        )
+        for n in names
+    ]
     units = {n: COLUMN_UNITS.get(n, "") for n in names}
-    schema = pa.schema(
-        fields,
-        metadata={"quadwind": json.dumps({"units": units, **extra_meta}, default=str)},
-    )
-    return pa.Table.from_arrays(arrays, schema=schema)
+    meta = {"quadwind": json.dumps({"units": units, **extra_meta}, default=str)}
+    return pa.schema(fields, metadata=meta)
+
+
+def _batch(schema, data):
+    import pyarrow as pa
+
+    cols = [pa.array(np.ascontiguousarray(data[:, j])) for j in range(data.shape[1])]
+    return pa.RecordBatch.from_arrays(cols, schema=schema)
 
 
 def write_timeseries(path: Path, result: Result, fmt: str = "parquet") -> Path:
-    """Write the logged columns; units go into the Parquet schema (or a CSV sidecar)."""
+    """Write the logged columns; units go into the Parquet schema (or a CSV sidecar).
+
+    Parquet is written in row groups of :data:`ROW_GROUP` rows, so a long run needs no
+    second full copy of its data in memory.
+    """
     names = list(COLUMN_NAMES)
     if fmt == "csv":
         path = path.with_suffix(".csv")
@@ -56,8 +69,12 @@ def write_timeseries(path: Path, result: Result, fmt: str = "parquet") -> Path:
         return path
     import pyarrow.parquet as pq
 
-    table = _to_table(names, result.data, {"seed": result.config.simulation.seed})
-    pq.write_table(table, path, compression="zstd")
+    schema = _schema(names, {"seed": result.config.simulation.seed})
+    data = result.data
+    # dictionary encoding is useless for float data and costs ~1 MB of buffer per column
+    with pq.ParquetWriter(path, schema, compression="zstd", use_dictionary=False) as w:
+        for i in range(0, max(len(data), 1), ROW_GROUP):
+            w.write_batch(_batch(schema, data[i : i + ROW_GROUP]), row_group_size=ROW_GROUP)
     return path
 
 
