@@ -186,3 +186,32 @@ def test_seed_spread_is_counted():
     claims = {c.key: c for c in rp.evaluate_claims(rows, seed=1)}
     assert claims["rsmc-600"].verdict == "holds"
     assert claims["rsmc-600"].spread == "holds for 1 of 2 seeds"
+
+
+def test_a_rows_command_regenerates_its_metrics(quick_dir, tmp_path):
+    import shlex
+
+    import pyarrow.parquet as pq
+
+    from quadwind.config import load
+
+    with (quick_dir / "metrics.csv").open() as f:
+        row = next(
+            r for r in csv.DictReader(f) if r["run_id"].startswith("paper-s2__rsmc__aero-0.1")
+        )
+    argv = shlex.split(row["command"])[1:] + ["--out", str(tmp_path / "one"), "--quiet"]
+    assert main(argv) == 0
+    data = pq.read_table(tmp_path / "one" / "timeseries.parquet")
+    arr = __import__("numpy").column_stack([data[c].to_numpy() for c in data.column_names])
+    cfg = load(str(tmp_path / "one" / "config.toml"))
+    m = metrics_mod.compute(
+        arr,
+        "ok",
+        math.nan,
+        cfg.simulation.duration,
+        cfg.vehicle.hover_speed,
+        cfg.rsmc.delta_p,
+        cfg.rsmc.delta_a,
+    )
+    for k in ("rms_pos_after20", "peak_rotor", "max_D_x", "t_enter", "effort"):
+        assert rp._fmt(m[k]) == row[k], k

@@ -222,8 +222,9 @@ def fig_summary(rows: list[dict], out: Path, name: str = "summary_aero_scale"):
             rot = np.array([p[1]["peak_rotor_after20"] for p in pts], dtype=float)
             lab = f"{LABELS[who]} {sc}"
             ls = "-" if sc == "paper-s1" else "--"
-            axs[0].plot(xs[ok], err[ok], ls, marker=markers[sc], color=COLORS[who], label=lab)
-            axs[1].plot(xs[ok], rot[ok], ls, marker=markers[sc], color=COLORS[who], label=lab)
+            if ok.any():
+                axs[0].plot(xs[ok], err[ok], ls, marker=markers[sc], color=COLORS[who], label=lab)
+                axs[1].plot(xs[ok], rot[ok], ls, marker=markers[sc], color=COLORS[who], label=lab)
             if (~ok).any():
                 axs[0].plot(
                     xs[~ok],
@@ -231,7 +232,7 @@ def fig_summary(rows: list[dict], out: Path, name: str = "summary_aero_scale"):
                     "x",
                     color=COLORS[who],
                     ms=9,
-                    label=f"{lab}: diverged",
+                    label=f"{lab}: diverged (drawn at 1000 m)",
                 )
     axs[0].set_xscale("log")
     axs[0].set_yscale("log")

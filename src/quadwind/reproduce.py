@@ -198,6 +198,7 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
         "dt": spec.dt,
         "duration": cfg.simulation.duration,
         "aero_scale": cfg.aero.scale,
+        "command": spec.command(),
     }
     row.update(m)
     row["_reused"] = reused
@@ -217,7 +218,7 @@ def _fmt(v) -> str:
 
 
 CSV_LEAD = ("run_id", "scenario", "controller", "variant", "study", "seed", "dt", "duration")
-CSV_COLUMNS = CSV_LEAD + ("aero_scale",) + metrics_mod.METRIC_COLUMNS
+CSV_COLUMNS = CSV_LEAD + ("aero_scale",) + metrics_mod.METRIC_COLUMNS + ("command",)
 
 
 def write_metrics_csv(rows: list[dict], path: Path) -> None:
@@ -624,8 +625,9 @@ def write_report(out: Path, rows, claims, seed, quick, figures) -> None:
     )
     a(
         f"- Regenerate everything: `quadwind reproduce --out DIR{' --quick' if quick else ''}"
-        f" --seed {seed}`. Each run's exact command, resolved config and seed are in "
-        "`runs/<run_id>/config.toml` and `meta.json`; `metrics.csv` lists every run."
+        f" --seed {seed}`. Each run's resolved config and seed are in "
+        "`runs/<run_id>/config.toml` and `meta.json`; `metrics.csv` lists every run with the "
+        "`quadwind run` command that regenerates it alone (add `--out DIR`)."
     )
     a(
         "- Metrics are computed from the full-rate (dt) time series; the stored "
@@ -868,7 +870,15 @@ def run_plot_cli(args) -> int:
             for k, v in r.items():
                 if k in ("seed",):
                     r[k] = int(v)
-                elif k not in ("run_id", "scenario", "controller", "variant", "study", "status"):
+                elif k not in (
+                    "run_id",
+                    "scenario",
+                    "controller",
+                    "variant",
+                    "study",
+                    "status",
+                    "command",
+                ):
                     r[k] = float(v)
             rows.append(r)
     seeds = sorted({r["seed"] for r in rows if r["study"] == "main"})
