@@ -26,7 +26,7 @@ import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -79,7 +79,8 @@ class BatchResult:
 
     ``metrics`` maps each metric name (see :mod:`quadwind.metrics`) and ``run``, ``seed``,
     ``wall_time`` and every dispersed parameter to an array of length ``n_runs``.
-    ``timeseries`` holds one decimated :class:`~quadwind.sim.Result` per run if asked.
+    ``timeseries`` holds one decimated :class:`~quadwind.sim.Result` per run if asked
+    (each carries its run's config); nothing else per run is kept, so memory stays bounded.
     """
 
     metrics: dict
@@ -87,7 +88,6 @@ class BatchResult:
     seed: int
     wall_time: float
     timeseries: list | None = None
-    configs: list = field(default_factory=list, repr=False)
 
     def table(self):
         """The metrics as a ``pyarrow.Table``."""
@@ -151,7 +151,6 @@ def simulate_batch(
     disp_keys = sorted(config.dispersions)
     rows: list = [None] * n_runs
     kept: list = [None] * n_runs if keep_timeseries else None
-    cfgs: list = [None] * n_runs
     local = threading.local()
     nrows = n_log_rows(config)
 
@@ -183,7 +182,6 @@ def simulate_batch(
         m["reason"] = status.reason
         if kept is not None:
             kept[i] = Result(data=data[::keep_every].copy(), config=cfg, status=status)
-        cfgs[i] = cfg
         rows[i] = (m, disp, time.perf_counter() - t0)
 
     def run_and_report(i):
@@ -211,9 +209,7 @@ def simulate_batch(
     for k in metrics_mod.NUMERIC_METRICS:
         out[k] = np.array([r[0][k] for r in rows], dtype=float)
     out["wall_time"] = np.array([r[2] for r in rows], dtype=float)
-    return BatchResult(
-        metrics=out, n_runs=n_runs, seed=seed, wall_time=wall, timeseries=kept, configs=cfgs
-    )
+    return BatchResult(metrics=out, n_runs=n_runs, seed=seed, wall_time=wall, timeseries=kept)
 
 
 def replay_command(scenario: str, run_seed: int, disp: dict, extra_sets=()) -> str:

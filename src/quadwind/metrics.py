@@ -100,60 +100,67 @@ def compute(data, status_state, diverged_at, duration, hover_speed, delta_p, del
 
     A diverged run gets its metrics over the data it has, and ``status`` says so.
     """
-    t = _col(data, "t")
-    pe = _col(data, "pos_err")
-    ae = _col(data, "att_err")
-    rot = data[:, _IDX["rotor_1"] : _IDX["rotor_1"] + 4]
-    rates = data[:, _IDX["p"] : _IDX["p"] + 3]
-    D = data[:, _IDX["D_x"] : _IDX["D_x"] + 3]
-    T = data[:, _IDX["T_x"] : _IDX["T_x"] + 3]
+    from .kernels import reduce as rd
+
+    data = np.ascontiguousarray(data)
+    n = data.shape[0]
     ok = status_state == "ok"
-    tc = time_to_converge(t, pe, tol) if ok else math.nan
-    inside = np.nonzero(pe < tol)[0]
-    t_enter = float(t[inside[0]]) if inside.size else math.nan
-    conv = t >= tc if math.isfinite(tc) else np.zeros(t.size, bool)
-    a20 = t >= 20.0
-    rmax = rot.max(axis=1) if rot.size else rot
-    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
-    p3 = np.sum(rot**3, axis=1)
-    effort = float(np.sum(p3[:-1]) * dt) if t.size > 1 else 0.0
-    span = float(t[-1] - t[0]) if t.size > 1 else math.nan
     dp = np.asarray(delta_p, float)
     da = np.asarray(delta_a, float)
-    absD = np.abs(D)
-    absT = np.abs(T)
-    w = np.sqrt(np.sum(rates * rates, axis=1))
-    m = {
+    r = rd.reduce_log(data, n, float(tol), 20.0, dp, da, ok)
+    t = data[:, _IDX["t"]]
+
+    def _mx(x):
+        return float(x) if x > -math.inf else math.nan
+
+    def _rms(ss, cnt):
+        return math.sqrt(ss / cnt) if cnt > 0 else math.nan
+
+    last_bad = int(r[rd.R_LAST_BAD])
+    if not ok or n == 0:
+        tc = math.nan
+    elif last_bad < 0:
+        tc = float(t[0])
+    elif last_bad + 1 >= n:
+        tc = math.nan
+    else:
+        tc = float(t[last_bad + 1])
+    first_in = int(r[rd.R_FIRST_IN])
+    n20 = r[rd.R_N20]
+    nconv = r[rd.R_NCONV] if math.isfinite(tc) else 0.0
+    dt = float(t[1] - t[0]) if n > 1 else 0.0
+    effort = float(r[rd.R_EFFORT]) * dt if n > 1 else 0.0
+    span = float(t[-1] - t[0]) if n > 1 else math.nan
+    return {
         "status": status_state,
         "diverged_at": float(diverged_at) if not ok else math.nan,
-        "t_enter": t_enter,
+        "t_enter": float(t[first_in]) if first_in >= 0 else math.nan,
         "t_converge": tc,
-        "rms_pos_after_conv": _rms(pe[conv]),
-        "max_pos_after_conv": _stat(pe[conv], np.max),
-        "rms_pos_after20": _rms(pe[a20]),
-        "max_pos_after20": _stat(pe[a20], np.max),
-        "final_pos_err": float(pe[-1]) if pe.size else math.nan,
-        "rms_att_after20": _rms(ae[a20]),
-        "max_att_after20": _stat(ae[a20], np.max),
-        "rms_rate_after20": _rms(w[a20]),
-        "peak_rotor": _stat(rmax, np.max),
-        "peak_rotor_after_conv": _stat(rmax[conv], np.max),
-        "peak_rotor_after20": _stat(rmax[a20], np.max),
-        "mean_rotor": float(np.mean(rot)) if rot.size else math.nan,
+        "rms_pos_after_conv": _rms(r[rd.R_SS_PEC], nconv),
+        "max_pos_after_conv": _mx(r[rd.R_MAX_PEC]) if nconv else math.nan,
+        "rms_pos_after20": _rms(r[rd.R_SS_PE20], n20),
+        "max_pos_after20": _mx(r[rd.R_MAX_PE20]),
+        "final_pos_err": float(r[rd.R_FINAL_PE]),
+        "rms_att_after20": _rms(r[rd.R_SS_AE20], n20),
+        "max_att_after20": _mx(r[rd.R_MAX_AE20]),
+        "rms_rate_after20": _rms(r[rd.R_SS_W20], n20),
+        "peak_rotor": _mx(r[rd.R_PEAK]),
+        "peak_rotor_after_conv": _mx(r[rd.R_PEAKC]) if nconv else math.nan,
+        "peak_rotor_after20": _mx(r[rd.R_PEAK20]),
+        "mean_rotor": float(r[rd.R_MEAN_ROT]),
         "effort": effort,
         "power_ratio": (effort / span) / (4.0 * hover_speed**3) if span and span > 0 else math.nan,
-        "max_D_x": _stat(absD[:, 0], np.max),
-        "max_D_y": _stat(absD[:, 1], np.max),
-        "max_D_z": _stat(absD[:, 2], np.max),
-        "max_T_x": _stat(absT[:, 0], np.max),
-        "max_T_y": _stat(absT[:, 1], np.max),
-        "max_T_z": _stat(absT[:, 2], np.max),
+        "max_D_x": float(r[rd.R_MAXD]) if n else math.nan,
+        "max_D_y": float(r[rd.R_MAXD + 1]) if n else math.nan,
+        "max_D_z": float(r[rd.R_MAXD + 2]) if n else math.nan,
+        "max_T_x": float(r[rd.R_MAXT]) if n else math.nan,
+        "max_T_y": float(r[rd.R_MAXT + 1]) if n else math.nan,
+        "max_T_z": float(r[rd.R_MAXT + 2]) if n else math.nan,
         "delta_p": float(dp.max()),
         "delta_a": float(da.max()),
-        "frac_D_over": float(np.mean(np.any(absD > dp, axis=1))) if t.size else math.nan,
-        "frac_T_over": float(np.mean(np.any(absT > da, axis=1))) if t.size else math.nan,
+        "frac_D_over": float(r[rd.R_FRAC_D]),
+        "frac_T_over": float(r[rd.R_FRAC_T]),
     }
-    return m
 
 
 def of_result(res, tol=1.0):

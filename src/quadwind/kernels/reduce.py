@@ -1,0 +1,127 @@
+"""Per-run metric reductions over a log, in one pass over its rows (plus one over the
+converged window).
+
+The log is row-major (one row per step), so column-wise NumPy reductions read it with a
+large stride; these loops read each row once.  The definitions are those of
+:mod:`quadwind.metrics`, which calls this kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .loop import C_AERR, C_D, C_PERR, C_ROT, C_STATE, C_T, C_TT
+
+# output layout
+R_FIRST_IN = 0
+R_LAST_BAD = 1
+R_FINAL_PE = 2
+R_PEAK = 3
+R_MEAN_ROT = 4
+R_EFFORT = 5
+R_MAXD = 6  # 3
+R_MAXT = 9  # 3
+R_FRAC_D = 12
+R_FRAC_T = 13
+R_N20 = 14
+R_SS_PE20 = 15
+R_MAX_PE20 = 16
+R_SS_AE20 = 17
+R_MAX_AE20 = 18
+R_SS_W20 = 19
+R_PEAK20 = 20
+R_NCONV = 21
+R_SS_PEC = 22
+R_MAX_PEC = 23
+R_PEAKC = 24
+NRED = 25
+
+
+@njit(cache=True)
+def reduce_log(log, n, tol, t_after, dp, da, conv_ok):
+    """Sums, maxima and indices of one run's log rows ``0 .. n-1`` (layout ``R_*``).
+
+    ``conv_ok``: whether to reduce the converged window (rows after the last row with
+    position error >= ``tol``); a diverged run has none.
+    """
+    out = np.zeros(NRED)
+    out[R_FIRST_IN] = -1.0
+    out[R_LAST_BAD] = -1.0
+    for j in (R_MAX_PE20, R_MAX_AE20, R_PEAK20, R_MAX_PEC, R_PEAKC):
+        out[j] = -math.inf
+    peak = -math.inf
+    srot = 0.0
+    eff = 0.0
+    nd = 0
+    nt = 0
+    for i in range(n):
+        row = log[i]
+        pe = row[C_PERR]
+        if pe >= tol:
+            out[R_LAST_BAD] = i
+        elif out[R_FIRST_IN] < 0:
+            out[R_FIRST_IN] = i
+        rmax = -math.inf
+        p3 = 0.0
+        for k in range(4):
+            o = row[C_ROT + k]
+            srot += o
+            p3 += o * o * o
+            if o > rmax:
+                rmax = o
+        if rmax > peak:
+            peak = rmax
+        if i < n - 1:
+            eff += p3
+        overd = False
+        overt = False
+        for k in range(3):
+            d = abs(row[C_D + k])
+            tt = abs(row[C_TT + k])
+            if d > out[R_MAXD + k]:
+                out[R_MAXD + k] = d
+            if tt > out[R_MAXT + k]:
+                out[R_MAXT + k] = tt
+            if d > dp[k]:
+                overd = True
+            if tt > da[k]:
+                overt = True
+        nd += overd
+        nt += overt
+        if row[C_T] >= t_after:
+            out[R_N20] += 1.0
+            out[R_SS_PE20] += pe * pe
+            ae = row[C_AERR]
+            out[R_SS_AE20] += ae * ae
+            w2 = 0.0
+            for k in range(3):
+                w = row[C_STATE + 10 + k]
+                w2 += w * w
+            out[R_SS_W20] += w2
+            if pe > out[R_MAX_PE20]:
+                out[R_MAX_PE20] = pe
+            if ae > out[R_MAX_AE20]:
+                out[R_MAX_AE20] = ae
+            if rmax > out[R_PEAK20]:
+                out[R_PEAK20] = rmax
+    out[R_PEAK] = peak
+    out[R_MEAN_ROT] = srot / (4.0 * n) if n > 0 else math.nan
+    out[R_EFFORT] = eff
+    out[R_FRAC_D] = nd / n if n > 0 else math.nan
+    out[R_FRAC_T] = nt / n if n > 0 else math.nan
+    out[R_FINAL_PE] = log[n - 1, C_PERR] if n > 0 else math.nan
+    if conv_ok:
+        for i in range(int(out[R_LAST_BAD]) + 1, n):
+            row = log[i]
+            pe = row[C_PERR]
+            out[R_NCONV] += 1.0
+            out[R_SS_PEC] += pe * pe
+            if pe > out[R_MAX_PEC]:
+                out[R_MAX_PEC] = pe
+            for k in range(4):
+                if row[C_ROT + k] > out[R_PEAKC]:
+                    out[R_PEAKC] = row[C_ROT + k]
+    return out
