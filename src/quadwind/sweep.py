@@ -106,7 +106,9 @@ class Chunk:
 
     @property
     def filename(self) -> str:
-        return f"p{self.point:05d}-r{self.start:06d}-{self.start + self.n - 1:06d}-{self.key}.parquet"
+        return (
+            f"p{self.point:05d}-r{self.start:06d}-{self.start + self.n - 1:06d}-{self.key}.parquet"
+        )
 
 
 @dataclass
@@ -242,9 +244,7 @@ def _as_float(v, where, positive=True):
 def _check_table_keys(table: dict, allowed: dict, where: str) -> None:
     for k in table:
         if k not in allowed:
-            raise ConfigError(
-                f"{where}: unknown key {k!r}; valid keys: {', '.join(allowed)}"
-            )
+            raise ConfigError(f"{where}: unknown key {k!r}; valid keys: {', '.join(allowed)}")
 
 
 def load_study(source: str, quick: bool = False) -> Study:
@@ -257,7 +257,9 @@ def load_study(source: str, quick: bool = False) -> Study:
     data, here = _read_study(source)
     for k in data:
         if k not in TOP_TABLES:
-            raise ConfigError(f"{source}: unknown table [{k}]; valid tables: {', '.join(TOP_TABLES)}")
+            raise ConfigError(
+                f"{source}: unknown table [{k}]; valid tables: {', '.join(TOP_TABLES)}"
+            )
     st = data.get("study")
     if not isinstance(st, dict):
         raise ConfigError(f"{source}: missing [study] table (with at least base = ...)")
@@ -785,7 +787,8 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     den = 1.0 + z * z / n
     c = (p + z * z / (2 * n)) / den
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, c - h), min(1.0, c + h))
+    # the bounds are exactly 0 and 1 at k = 0 and k = n; avoid rounding noise there
+    return (0.0 if k == 0 else max(0.0, c - h), 1.0 if k == n else min(1.0, c + h))
 
 
 def bootstrap_median(x, n_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
@@ -851,6 +854,7 @@ def _fmt(x, nd=3) -> str:
 
 def _series(study: Study) -> list[tuple[str, list]]:
     """(axis, values) pairs; numeric axes first: the first is the headline's x axis."""
+
     def numeric(a):
         return all(isinstance(v, int | float) and not isinstance(v, bool) for v in study.grid[a])
 
@@ -924,8 +928,10 @@ def write_summary(study: Study, out, table) -> Path:
         + (f"; quick: `simulation.duration = {study.quick['duration']}`" if study.quick else ""),
         "- grid: " + "; ".join(f"`{a}` in {study.grid[a]}" for a in study.axes),
         "- random per run: "
-        + (", ".join(f"`{k}` ~ {v}" for k, v in sorted(study.points[0].config.dispersions.items()))
-           or "none (only the turbulence seed varies)"),
+        + (
+            ", ".join(f"`{k}` ~ {v}" for k, v in sorted(study.points[0].config.dispersions.items()))
+            or "none (only the turbulence seed varies)"
+        ),
         f"- {len(study.points)} grid points x {study.seeds} seeds = {len(cols['run'])} runs; "
         f"run seeds are common to all grid points (base seed {study.seed}); "
         f"total compute {float(np.sum(cols['wall_time'])):.1f} s",
@@ -957,7 +963,9 @@ def write_summary(study: Study, out, table) -> Path:
         L.append("| " + " | ".join(cells) + " |")
     L.append("")
     if figs:
-        L += ["## Figures", ""] + [f"![{f.stem}](figures/{f.name})" for f in figs if f.suffix == ".png"]
+        L += ["## Figures", ""] + [
+            f"![{f.stem}](figures/{f.name})" for f in figs if f.suffix == ".png"
+        ]
         L.append("")
     L += _worst_section(study, cols)
     path = out / "SUMMARY.md"
@@ -991,9 +999,12 @@ def _worst_section(study: Study, cols: dict) -> list[str]:
         for j in sel[order[:k]]:
             row = {n: cols[n][j] for n in cols}
             gv = ", ".join(f"{a}={row[a]}" for a in study.axes)
-            st = row["status"] + (f" at {row['diverged_at']:.3g} s" if row["status"] != "ok" else "")
+            st = row["status"] + (
+                f" at {row['diverged_at']:.3g} s" if row["status"] != "ok" else ""
+            )
             L.append(
-                f"- point {row['point']} ({gv}), run {row['run']}: {st}, {wm} = {_fmt(float(row[wm]))}"
+                f"- point {row['point']} ({gv}), run {row['run']}: {st}, "
+                f"{wm} = {_fmt(float(row[wm]))}"
             )
             L.append(f"  `{replay_command(study, row)}`")
         L.append("")
@@ -1016,7 +1027,10 @@ def draw_figures(study: Study, stats: list[dict], fig_dir: Path) -> list[Path]:
             continue
         others = [a for a in study.axes if a != x]
         numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in xvals)
-        pos = {v if numeric else json.dumps(v): (float(v) if numeric else i) for i, v in enumerate(xvals)}
+        pos = {
+            v if numeric else json.dumps(v): (float(v) if numeric else i)
+            for i, v in enumerate(xvals)
+        }
         groups: dict = {}
         for r in stats:
             groups.setdefault(tuple(r[a] for a in others), []).append(r)
@@ -1078,7 +1092,9 @@ def _heatmap(plt, study, stats, axes2, by, fig_dir):
     ya, xa = sorted(axes2, key=lambda a: len(study.grid[a]))
     groups = study.grid[by] if by else [None]
     fig, axs = plt.subplots(
-        1, len(groups), figsize=(0.55 * len(study.grid[xa]) * len(groups) + 2, 0.5 * len(study.grid[ya]) + 2.2),
+        1,
+        len(groups),
+        figsize=(0.55 * len(study.grid[xa]) * len(groups) + 2, 0.5 * len(study.grid[ya]) + 2.2),
         squeeze=False,
     )
     im = None
@@ -1098,7 +1114,9 @@ def _heatmap(plt, study, stats, axes2, by, fig_dir):
         ax.grid(False)
         ax.set_title(f"{by} = {g}" if by else "")
     fig.colorbar(im, ax=axs[0].tolist(), label="success rate")
-    fig.suptitle(f"{study.name}: success rate ({study.success_metric} < {study.tolerance:g})")
+    fig.suptitle(
+        f"{study.name}: success rate ({study.success_metric} < {study.tolerance:g})", y=1.04
+    )
     return _save(fig, fig_dir, "heatmap_success")
 
 

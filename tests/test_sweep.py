@@ -1,0 +1,324 @@
+"""Sweeps on real Dask clusters (loopback): replay, resume, lost workers, bad study files."""
+
+from __future__ import annotations
+
+import math
+import os
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("distributed")
+
+import quadwind  # noqa: E402
+from quadwind import cli, sweep  # noqa: E402
+from quadwind import metrics as metrics_mod  # noqa: E402
+from quadwind.batch import run_seeds, simulate_batch  # noqa: E402
+from quadwind.config import ConfigError  # noqa: E402
+
+SMALL = """
+[study]
+name = "small"
+base = "paper-s1"
+seeds = 3
+seed = 5
+chunk = 2
+tolerance = 1.0
+success_metric = "final_pos_err"
+metrics = ["final_pos_err", "peak_rotor", "power_ratio", "t_enter", "max_D_x"]
+
+[study.set]
+"simulation.duration" = 5.0
+"wind.direction_deg" = 0.0
+
+[grid]
+wind.speed = [4.0, 12.0]
+controller.kind = ["rsmc", "pd"]
+
+[random]
+vehicle.mass = {normal = [135.0, 5.0]}
+"""
+
+
+def _write(path: Path, text: str) -> str:
+    path.write_text(text)
+    return str(path)
+
+
+def _cols(table) -> dict:
+    return {n: table[n].to_numpy(zero_copy_only=False) for n in table.column_names}
+
+
+def _same(a, b) -> bool:
+    """Bit-identical floats (NaN equal to NaN), or equal strings."""
+    if isinstance(a, str) or isinstance(b, str):
+        return a == b
+    a, b = float(a), float(b)
+    return (math.isnan(a) and math.isnan(b)) or a == b
+
+
+@pytest.fixture(scope="module")
+def small_sweep(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sweep")
+    src = _write(d / "small.toml", SMALL)
+    out = d / "full"
+    res = sweep.run_sweep(src, out, workers=2, progress=False, log=lambda s: None)
+    return src, out, res
+
+
+def test_small_sweep_equals_runs_one_by_one(small_sweep):
+    src, out, res = small_sweep
+    study = res.study
+    assert res.complete and res.chunks_total == 4 * 2 and res.chunks_computed == 8
+    cols = _cols(sweep.read_results(out))
+    # every (grid point, run) exactly once
+    pairs = sorted(zip(cols["point"].tolist(), cols["run"].tolist(), strict=True))
+    assert pairs == [(p, r) for p in range(4) for r in range(3)]
+    # run seeds are the batch's (the same at every grid point) and the mass is dispersed
+    _, seeds = run_seeds(5, 3)
+    assert [int(s) for s in cols["run_seed"]] == [seeds[r] for r in cols["run"]]
+    assert len(set(np.round(cols["vehicle.mass"], 9))) == 3
+    # each run replayed alone through the config loader + simulate + metrics: identical
+    for j in range(len(pairs)):
+        row = {n: cols[n][j] for n in cols}
+        p = study.points[int(row["point"])]
+        assert row["wind.speed"] == p.values["wind.speed"]
+        assert row["controller.kind"] == p.values["controller.kind"]
+        cfg = quadwind.load(study.base, sweep.replay_sets(study, row))
+        m = metrics_mod.of_result(quadwind.simulate(cfg))
+        assert m["status"] == row["status"]
+        for k in study.metrics:
+            assert _same(m[k], row[k]), (j, k, m[k], row[k])
+    # the printed replay command parses to the same config as the replay sets
+    row = {n: cols[n][5] for n in cols}
+    argv = shlex.split(sweep.replay_command(study, row))
+    assert argv[:3] == ["quadwind", "run", "paper-s1"]
+    args = cli.build_parser().parse_args(argv[1:])
+    assert cli._load(args) == quadwind.load(study.base, sweep.replay_sets(study, row))
+    summary = (out / "SUMMARY.md").read_text()
+    assert "quadwind run paper-s1 --seed" in summary
+    assert (out / "figures" / "heatmap_success.png").exists() is False  # one axis besides `by`
+    assert (out / "figures" / "sweep_wind_speed.png").exists()
+
+
+def test_interrupted_sweep_resumes_only_missing_chunks(small_sweep, tmp_path):
+    src, full_out, full = small_sweep
+    out = tmp_path / "resumed"
+    first = sweep.run_sweep(src, out, workers=2, progress=False, max_chunks=3, log=lambda s: None)
+    assert first.chunks_computed == 3 and not first.complete
+    assert not (out / "SUMMARY.md").exists()
+    assert len(list((out / "results").glob("*.parquet"))) == 3
+    second = sweep.run_sweep(src, out, workers=1, progress=False, log=lambda s: None)
+    assert second.chunks_skipped == 3
+    assert second.chunks_computed == full.chunks_total - 3
+    assert second.complete and (out / "SUMMARY.md").exists()
+    a = _cols(sweep.read_results(out))
+    b = _cols(sweep.read_results(full_out))
+    for k in a:
+        if k != "wall_time":
+            assert all(_same(x, y) for x, y in zip(a[k], b[k], strict=True)), k
+    # a third run (through the CLI) finds nothing to do and rewrites the summary
+    (out / "SUMMARY.md").unlink()
+    rc = cli.main(["sweep", src, "--out", str(out), "--no-progress"])
+    assert rc == 0 and (out / "SUMMARY.md").exists()
+
+
+def test_changed_study_is_refused_without_force(small_sweep, tmp_path):
+    src, out, _ = small_sweep
+    other = _write(tmp_path / "other.toml", SMALL.replace("seeds = 3", "seeds = 4"))
+    before = sorted(p.name for p in (out / "results").iterdir())
+    with pytest.raises(ConfigError, match="another study"):
+        sweep.run_sweep(other, out, progress=False, log=lambda s: None)
+    assert sorted(p.name for p in (out / "results").iterdir()) == before
+    # the keys of the two studies differ even for the same grid point and seeds
+    s1, s2 = sweep.load_study(src), sweep.load_study(other)
+    assert s1.hash != s2.hash
+    assert {c.key for c in sweep.plan_chunks(s1, 2)}.isdisjoint(
+        c.key for c in sweep.plan_chunks(s2, 2)
+    )
+
+
+BAD = {
+    "unknown axis": ("wind.speed = [4.0, 12.0]", "wind.sped = [4.0, 12.0]", "wind.sped"),
+    "empty grid": ("wind.speed = [4.0, 12.0]", "wind.speed = []", "non-empty"),
+    "bad value": ("wind.speed = [4.0, 12.0]", 'wind.speed = [4.0, "fast"]', "fast"),
+    "bad distribution": ("[135.0, 5.0]", "[135.0, -5.0]", "vehicle.mass"),
+    "unknown distribution": ("{normal = [135.0, 5.0]}", "{gauss = [135.0, 5.0]}", "gauss"),
+    "unknown metric": ('"max_D_x"]', '"max_D_w"]', "max_D_w"),
+    "unknown table": ("[random]", "[randm]", "randm"),
+    "unknown study key": ("chunk = 2", "chunks = 2", "chunks"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_study_fails_before_work(case, tmp_path, capsys):
+    old, new, needle = BAD[case]
+    assert old in SMALL
+    src = _write(tmp_path / "bad.toml", SMALL.replace(old, new, 1))
+    with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):
+        sweep.load_study(src)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", src, "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("quadwind: error:") and needle in err
+    assert not out.exists()  # nothing started
+
+
+def test_quick_reduces_and_runs_the_shipped_study(tmp_path, capsys):
+    assert "paper-robustness" in sweep.builtin_study_names()
+    full = sweep.load_study("paper-robustness")
+    quick = sweep.load_study("paper-robustness", quick=True)
+    assert 600 <= full.n_runs <= 1000
+    assert full.grid["wind.speed"][0] == 0.0 and full.grid["wind.speed"][-1] == 20.0
+    assert quick.grid["wind.speed"] == [0.0, 10.0, 20.0]
+    assert quick.seeds == 3 and quick.points[0].config.simulation.duration == 30.0
+    assert quick.hash != full.hash
+    t0 = time.perf_counter()
+    out = tmp_path / "q"
+    rc = cli.main(["sweep", "paper-robustness", "--quick", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    assert time.perf_counter() - t0 < 60
+    cols = _cols(sweep.read_results(out))
+    assert len(cols["run"]) == quick.n_runs
+    text = (out / "SUMMARY.md").read_text()
+    assert "Where each controller keeps the path" in text
+    assert (out / "figures" / "heatmap_success.png").exists()
+
+
+def test_wilson_and_bootstrap():
+    # Wilson: the interval contains p, is inside [0, 1], and covers at the nominal rate
+    rng = np.random.default_rng(3)
+    n, p = 40, 0.3
+    ks = rng.binomial(n, p, 4000)
+    cover = np.mean([lo <= p <= hi for lo, hi in (sweep.wilson(int(k), n) for k in ks)])
+    assert 0.93 < cover < 0.97
+    assert sweep.wilson(0, 10)[0] == 0.0 and sweep.wilson(10, 10)[1] == 1.0
+    med, lo, hi = sweep.bootstrap_median([1.0, 2.0, 3.0, 4.0, 100.0])
+    assert med == 3.0 and lo <= med <= hi
+    assert sweep.auto_chunk(20, 44, 2) == 20 and sweep.auto_chunk(20, 44, 100) == 8
+    assert sweep.auto_chunk(3, 1, 4) == 3
+
+
+# --------------------------------------------------------------------------------------
+# an external cluster: a scheduler and two workers as separate processes
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def loopback_cluster(tmp_path):
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    procs = []
+
+    def start(args, name):
+        log = open(tmp_path / f"{name}.log", "w")  # noqa: SIM115
+        p = subprocess.Popen(
+            [sys.executable, "-m", *args],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,  # its own process group: killed as a whole
+        )
+        procs.append(p)
+        return p
+
+    try:
+        start(
+            [
+                "distributed.cli.dask_scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--no-dashboard",
+            ],
+            "scheduler",
+        )
+        workers = [
+            start(
+                [
+                    "distributed.cli.dask_worker",
+                    addr,
+                    "--nthreads",
+                    "1",
+                    "--no-nanny",
+                    "--no-dashboard",
+                    "--host",
+                    "127.0.0.1",
+                    "--name",
+                    f"w{i}",
+                ],
+                f"worker{i}",
+            )
+            for i in range(2)
+        ]
+        from distributed import Client
+
+        deadline = time.time() + 60
+        while True:
+            try:
+                with Client(addr, timeout="5s") as c:
+                    c.wait_for_workers(2, timeout=max(1.0, deadline - time.time()))
+                break
+            except (OSError, TimeoutError):
+                if time.time() > deadline:
+                    raise
+                time.sleep(0.3)
+        yield addr, workers
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+        for p in procs:
+            p.wait(timeout=20)
+
+
+def test_external_cluster_survives_a_killed_worker(loopback_cluster, tmp_path):
+    addr, workers = loopback_cluster
+    text = (
+        SMALL.replace("seeds = 3", "seeds = 24")
+        .replace("chunk = 2", "chunk = 4")
+        .replace('"simulation.duration" = 5.0', '"simulation.duration" = 20.0')
+        .replace('controller.kind = ["rsmc", "pd"]', 'controller.kind = ["rsmc"]')
+    )
+    src = _write(tmp_path / "ext.toml", text)
+    killed = []
+
+    def kill_one(done):
+        if done == 1:
+            os.killpg(workers[0].pid, signal.SIGKILL)
+            killed.append(workers[0].wait(timeout=10))
+
+    res = sweep.run_sweep(
+        src,
+        tmp_path / "out",
+        scheduler=addr,
+        progress=False,
+        on_chunk=kill_one,
+        log=lambda s: None,
+    )
+    assert killed and killed[0] != 0  # the worker really died mid-sweep
+    assert res.complete and res.chunks_failed == 0 and res.chunks_computed == 12
+    cols = _cols(sweep.read_results(tmp_path / "out"))
+    pairs = sorted(zip(cols["point"].tolist(), cols["run"].tolist(), strict=True))
+    assert pairs == [(p, r) for p in range(2) for r in range(24)]
+    # identical to the same batches run here in one piece
+    study = res.study
+    for p in study.points:
+        ref = simulate_batch(p.config, 24, study.seed, threads=1).metrics
+        sel = cols["point"] == p.index
+        for k in ("run_seed", "vehicle.mass", "status", *study.metrics):
+            got = cols[k][sel]
+            want = ref["seed" if k == "run_seed" else k]
+            assert all(_same(x, y) for x, y in zip(got, want, strict=True)), k
