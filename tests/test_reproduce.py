@@ -215,3 +215,14 @@ def test_a_rows_command_regenerates_its_metrics(quick_dir, tmp_path):
     )
     for k in ("rms_pos_after20", "peak_rotor", "max_D_x", "t_enter", "effort"):
         assert rp._fmt(m[k]) == row[k], k
+
+
+def test_plot_redraws_the_figures_from_stored_data(quick_dir, capsys):
+    import shutil
+
+    shutil.rmtree(quick_dir / "figures")
+    assert main(["plot", str(quick_dir)]) == 0
+    assert "figure files" in capsys.readouterr().out
+    w, h = _png_size(quick_dir / "figures" / "fig5_states_paper-s1_paper.png")
+    assert w >= 500 and h >= 400
+    assert main(["plot", str(quick_dir / "nope")]) == 2
