@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("distributed")
+import distributed  # noqa: E402, F401  (a test dependency: fail, do not skip, without it)
 
 import quadwind  # noqa: E402
 from quadwind import cli, sweep  # noqa: E402
