@@ -12,10 +12,9 @@ import sys
 import time
 from pathlib import Path
 
+import distributed  # noqa: E402, F401  (a test dependency: fail, do not skip, without it)
 import numpy as np
 import pytest
-
-import distributed  # noqa: E402, F401  (a test dependency: fail, do not skip, without it)
 
 import quadwind  # noqa: E402
 from quadwind import cli, sweep  # noqa: E402
