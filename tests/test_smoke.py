@@ -22,3 +22,16 @@ def test_run_hover_writes_three_files_with_hover_speed(tmp_path):
     assert (out / "config.toml").is_file()
     meta = json.loads((out / "meta.json").read_text())
     assert meta["status"] == "ok" and meta["seed"] == 0
+
+
+def test_import_quadwind_needs_no_optional_parts():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, quadwind, quadwind.cli, quadwind.batch;"
+        "bad = [m for m in ('matplotlib', 'dask', 'distributed', 'scipy') if m in sys.modules];"
+        "print(bad); raise SystemExit(1 if bad else 0)"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout + p.stderr
