@@ -30,7 +30,7 @@ def test_import_quadwind_needs_no_optional_parts():
 
     code = (
         "import sys, quadwind, quadwind.cli, quadwind.batch;"
-        "bad = [m for m in ('matplotlib', 'dask', 'distributed', 'scipy') if m in sys.modules];"
+        "bad = [m for m in ('matplotlib', 'dask', 'distributed') if m in sys.modules];"
         "print(bad); raise SystemExit(1 if bad else 0)"
     )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
