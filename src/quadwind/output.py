@@ -49,7 +49,14 @@ def _schema(names, extra_meta):
 def _batch(schema, data):
     import pyarrow as pa
 
-    cols = [pa.array(np.ascontiguousarray(data[:, j])) for j in range(data.shape[1])]
+    # from_buffers, not pa.array: pa.array imports pandas when it is installed (+50 MB)
+    n = data.shape[0]
+    cols = [
+        pa.Array.from_buffers(
+            pa.float64(), n, [None, pa.py_buffer(np.ascontiguousarray(data[:, j]))]
+        )
+        for j in range(data.shape[1])
+    ]
     return pa.RecordBatch.from_arrays(cols, schema=schema)
 
 

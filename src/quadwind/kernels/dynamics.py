@@ -23,7 +23,7 @@ from numba import njit
 from ..state import IQ, IV, IW, NX
 from .quat import _a3, _cross, _qdot, _rot, _RTv
 from .vehicle import _aero_wrench, _rotor_wrench
-from .wind import _mean_wind
+from .wind import _mean_wind, _wind_at_height, _wind_at_time
 
 
 @njit(cache=True, inline="always")
@@ -54,9 +54,8 @@ def injected(dist, t):
 
 
 @njit(cache=True, inline="always")
-def _relative_wind(x, t, R, wind, turbB):
-    """Eq. (38): ``W = R^T (v_wind - v) + w_turb``, a 3-tuple in B (R a 9-tuple)."""
-    vw = _mean_wind(wind, t, x[2])
+def _relative_wind_vw(x, R, vw, turbB):
+    """Eq. (38): ``W = R^T (v_wind - v) + w_turb``, a 3-tuple in B, for mean wind ``vw`` (E)."""
     d = _RTv(R, (vw[0] - x[IV], vw[1] - x[IV + 1], vw[2] - x[IV + 2]))
     return (d[0] + turbB[0], d[1] + turbB[1], d[2] + turbB[2])  # Eq. (38)
 
@@ -65,18 +64,18 @@ def _relative_wind(x, t, R, wind, turbB):
 def relative_wind(x, t, R, wind, turbB):
     """Relative wind in B, Eq. (38): ``W = R^T (v_wind - v) + w_turb`` (R a 3x3 array)."""
     Rt = (R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2])
-    return _a3(_relative_wind(x, t, Rt, wind, turbB))
+    return _a3(_relative_wind_vw(x, Rt, _mean_wind(wind, t, x[2]), turbB))
 
 
 @njit(cache=True, inline="always")
-def _rhs_into(x, t, Omega2, veh, aero, wind, turbB, dist, out):
-    """Write ``x'`` (Eqs. 16-21) into ``out``."""
+def _rhs_into(x, t, Omega2, veh, aero, vw, turbB, dist, out):
+    """Write ``x'`` (Eqs. 16-21) into ``out``; ``vw`` is the mean wind (E) at ``x``, ``t``."""
     q = (x[IQ], x[IQ + 1], x[IQ + 2], x[IQ + 3])
     w = (x[IW], x[IW + 1], x[IW + 2])
     R = _rot(q)
     f_p, u2 = _rotor_wrench(Omega2, veh.s, veh.spin, veh.kT, veh.kR)  # Eqs. (10)-(13)
     if aero.scale != 0.0:
-        Wb = _relative_wind(x, t, R, wind, turbB)
+        Wb = _relative_wind_vw(x, R, vw, turbB)
         f_a, m_a = _aero_wrench(Wb, aero.rho, aero.C_D, aero.C_M, aero.scale)  # Eqs. (14)-(15)
     else:
         f_a = (0.0, 0.0, 0.0)
@@ -109,7 +108,7 @@ def _rhs_into(x, t, Omega2, veh, aero, wind, turbB, dist, out):
 def rhs(x, t, Omega2, veh, aero, wind, turbB, dist):
     """State derivative ``x'`` (Eqs. 16-21) for squared rotor speeds ``Omega2``."""
     out = np.empty(NX)
-    _rhs_into(x, t, Omega2, veh, aero, wind, turbB, dist, out)
+    _rhs_into(x, t, Omega2, veh, aero, _mean_wind(wind, t, x[2]), turbB, dist, out)
     return out
 
 
@@ -138,23 +137,33 @@ def motor_speeds_sq(Om0, Omc, h, tau):
 
 
 @njit(cache=True, inline="always")
-def _rk4_into(x, t, dt, Om0, Omc, veh, aero, wind, turbB, dist, k1, k2, k3, k4, xs, xn):
-    """Classical RK4 step of :func:`rhs` from ``x`` into ``xn``, then renormalise ``q``."""
+def _rk4_into(x, t, dt, Om0, Omc, veh, aero, wind, vw0, turbB, dist, k1, k2, k3, k4, xs, xn):
+    """Classical RK4 step of :func:`rhs` from ``x`` into ``xn``, then renormalise ``q``.
+
+    ``vw0`` is the mean wind at ``x`` and ``t`` (the loop has it); the two mid-step stages
+    share the wind's time part, so each distinct time is looked up once.
+    """
     tau = veh.tau_motor
     O1 = _motor_sq(Om0, Omc, 0.0, tau)
     Oh = _motor_sq(Om0, Omc, 0.5 * dt, tau)
     O2 = _motor_sq(Om0, Omc, dt, tau)
     h2 = 0.5 * dt
-    _rhs_into(x, t, O1, veh, aero, wind, turbB, dist, k1)
+    aero_on = aero.scale != 0.0
+    _rhs_into(x, t, O1, veh, aero, vw0, turbB, dist, k1)
     for i in range(NX):
         xs[i] = x[i] + h2 * k1[i]
-    _rhs_into(xs, t + h2, Oh, veh, aero, wind, turbB, dist, k2)
+    twh = _wind_at_time(wind, t + h2) if aero_on else (0.0, 1.0, 0.0)
+    vw = _wind_at_height(wind, twh, xs[2])
+    _rhs_into(xs, t + h2, Oh, veh, aero, vw, turbB, dist, k2)
     for i in range(NX):
         xs[i] = x[i] + h2 * k2[i]
-    _rhs_into(xs, t + h2, Oh, veh, aero, wind, turbB, dist, k3)
+    vw = _wind_at_height(wind, twh, xs[2])
+    _rhs_into(xs, t + h2, Oh, veh, aero, vw, turbB, dist, k3)
     for i in range(NX):
         xs[i] = x[i] + dt * k3[i]
-    _rhs_into(xs, t + dt, O2, veh, aero, wind, turbB, dist, k4)
+    tw1 = _wind_at_time(wind, t + dt) if aero_on else (0.0, 1.0, 0.0)
+    vw = _wind_at_height(wind, tw1, xs[2])
+    _rhs_into(xs, t + dt, O2, veh, aero, vw, turbB, dist, k4)
     c = dt / 6.0
     for i in range(NX):
         xn[i] = x[i] + c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
@@ -168,7 +177,10 @@ def rk4_step(x, t, dt, Om0, Omc, veh, aero, wind, turbB, dist):
     """One classical RK4 step of :func:`rhs`, then renormalise ``q``."""
     k = np.empty((5, NX))
     xn = np.empty(NX)
-    _rk4_into(x, t, dt, Om0, Omc, veh, aero, wind, turbB, dist, k[0], k[1], k[2], k[3], k[4], xn)
+    vw0 = _mean_wind(wind, t, x[2])
+    _rk4_into(
+        x, t, dt, Om0, Omc, veh, aero, wind, vw0, turbB, dist, k[0], k[1], k[2], k[3], k[4], xn
+    )
     return xn
 
 

@@ -281,10 +281,7 @@ def run_flight(veh, aero, wind, ctrl, traj, dist, sim, x0, Om_init, noise, log):
         if ideal:
             Om = Omc
         logging = k % sim.log_every == 0
-        if turb_on or logging:
-            vw = _mean_wind(wind, t, x[2])
-        else:
-            vw = (0.0, 0.0, 0.0)
+        vw = _mean_wind(wind, t, x[2])  # shared by turbulence, log row and RK4 stage 1
         if turb_on:
             su, sv, sw, Lu, Lv, Lw, V = turbulence_params(wind, t, x, vw)
             turbB = _dryden_output(ts, su, sv, sw)
@@ -305,7 +302,7 @@ def run_flight(veh, aero, wind, ctrl, traj, dist, sim, x0, Om_init, noise, log):
             break
         if k == n:
             break
-        _rk4_into(x, t, dt, Om, Omc, veh, aero, wind, turbB, dist, k1, k2, k3, k4, xs, xn)
+        _rk4_into(x, t, dt, Om, Omc, veh, aero, wind, vw, turbB, dist, k1, k2, k3, k4, xs, xn)
         finite = True
         for i in range(NX):
             if not math.isfinite(xn[i]):

@@ -55,14 +55,26 @@ def shear_speed(W_z0, z, z0, alpha, min_height):
 
 
 @njit(cache=True, inline="always")
-def _mean_wind(wind, t, z):
-    """Tuple form of :func:`mean_wind_E`."""
+def _wind_at_time(wind, t):
+    """Time part of the mean wind: ``(W_z0(t), cos gamma(t), sin gamma(t))``."""
     if not wind.enabled:
-        return (0.0, 0.0, 0.0)
+        return 0.0, 1.0, 0.0
     W0 = schedule_eval(t, wind.sp_end, wind.sp_v0, wind.sp_rate)
     gam = schedule_eval(t, wind.dir_end, wind.dir_v0, wind.dir_rate)
-    W = shear_speed(W0, z, wind.z0, wind.alpha, wind.min_height)
-    return (W * math.cos(gam), W * math.sin(gam), 0.0)  # Eqs. (39)-(40): R_gamma [W, 0, 0]
+    return W0, math.cos(gam), math.sin(gam)
+
+
+@njit(cache=True, inline="always")
+def _wind_at_height(wind, tw, z):
+    """Mean wind in E from its time part ``tw`` and the height ``z`` (Eqs. 39-41)."""
+    W = shear_speed(tw[0], z, wind.z0, wind.alpha, wind.min_height)
+    return (W * tw[1], W * tw[2], 0.0)  # Eqs. (39)-(40): R_gamma [W, 0, 0]
+
+
+@njit(cache=True, inline="always")
+def _mean_wind(wind, t, z):
+    """Tuple form of :func:`mean_wind_E`."""
+    return _wind_at_height(wind, _wind_at_time(wind, t), z)
 
 
 @njit(cache=True)
@@ -103,9 +115,12 @@ def scale_lengths(z, z0, min_height):
     return Lu, Lv, Lw
 
 
-@njit(cache=True)
-def _gamma_tail(x, k0):
-    """``1 - exp(-x) sum_{k<k0} x^k/k!`` without cancellation (regularised P(k0, x))."""
+@njit(cache=True, inline="always")
+def _gamma_tail(x, ex, k0):
+    """``1 - exp(-x) sum_{k<k0} x^k/k!`` without cancellation (regularised P(k0, x)).
+
+    ``ex`` is ``exp(-x)``, passed in because the caller has it.
+    """
     if x > 1.0:
         s = 0.0
         term = 1.0
@@ -113,7 +128,7 @@ def _gamma_tail(x, k0):
             if k > 0:
                 term *= x / k
             s += term
-        return 1.0 - math.exp(-x) * s
+        return 1.0 - ex * s
     # series: exp(-x) sum_{k>=k0} x^k / k!
     term = 1.0
     for k in range(1, k0 + 1):
@@ -124,7 +139,7 @@ def _gamma_tail(x, k0):
         k += 1
         term *= x / k
         s += term
-    return math.exp(-x) * s
+    return ex * s
 
 
 @njit(cache=True)
@@ -143,18 +158,19 @@ def dryden_init(n5):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _second_order_step(z1, z2, beta_h, na, nb):
     """Exact step of the normalised double-pole filter over ``beta h``."""
     x = 2.0 * beta_h
     e = math.exp(-beta_h)
+    ex = e * e  # exp(-x)
     # Phi = e [[1, beta h], [0, 1]]
     z1n = e * (z1 + beta_h * z2)
     z2n = e * z2
     # Q = P - Phi P Phi^T, P = [[1, 1], [1, 2]]:
     # Q11 = 1 - e^-x (1 + x + x^2/2), Q12 = 1 - e^-x (1 + x), Q22 = 2 (1 - e^-x)
-    q11 = _gamma_tail(x, 3)
-    q12 = _gamma_tail(x, 2)
+    q11 = _gamma_tail(x, ex, 3)
+    q12 = _gamma_tail(x, ex, 2)
     q22 = -2.0 * math.expm1(-x)
     l11 = math.sqrt(q11)
     l21 = q12 / l11 if l11 > 0.0 else 0.0
