@@ -26,17 +26,15 @@ import numpy as np
 from numba import njit
 
 from .config import Config, ConfigError, SimulationConfig
+from .kernels.loop import turbulence_params
 from .kernels.wind import (
     dryden_init,
     dryden_output,
     dryden_step,
-    intensities,
     mean_wind_E,
-    scale_lengths,
     schedule_eval,
-    shear_speed,
-    turbulence_airspeed,
 )
+from .state import IQ, IR, NX
 
 #: Columns of ``wind.parquet``: (name, unit, description), in order.
 WIND_COLUMNS = (
@@ -72,29 +70,21 @@ def sample_wind(wind, z, dt, n_steps, noise, out):
     ts = np.zeros(5)
     if turb_on:
         ts = dryden_init(noise[0])
-    v_E = np.zeros(3)  # the point does not move
+    x = np.zeros(NX)  # a point at height z that does not move, body axes = E axes
+    x[IR + 2] = z
+    x[IQ] = 1.0
     for k in range(n_steps + 1):
         t = k * dt
         row = out[k]
         row[0] = t
         vw = mean_wind_E(wind, t, z)
-        if wind.enabled:
-            W0 = schedule_eval(t, wind.sp_end, wind.sp_v0, wind.sp_rate)
-            row[1] = shear_speed(W0, z, wind.z0, wind.alpha, wind.min_height)
-            row[2] = schedule_eval(t, wind.dir_end, wind.dir_v0, wind.dir_rate)
-        else:
-            row[1] = 0.0
-            row[2] = 0.0
+        row[1] = math.sqrt(vw[0] * vw[0] + vw[1] * vw[1])  # W(z): the mean wind is horizontal
+        row[2] = schedule_eval(t, wind.dir_end, wind.dir_v0, wind.dir_rate) if wind.enabled else 0.0
         su = sv = sw = 0.0
-        W_local = 0.0
         turb = np.zeros(3)
         if turb_on:
-            # the same expressions as loop.turbulence_params, with v = 0
-            W_local = math.sqrt(vw[0] * vw[0] + vw[1] * vw[1])
-            su, sv, sw = intensities(W_local, z, wind.law, wind.min_height)
-            su *= wind.turb_scale
-            sv *= wind.turb_scale
-            sw *= wind.turb_scale
+            # the flight loop's own function, so the sampler cannot drift from it
+            su, sv, sw, Lu, Lv, Lw, V = turbulence_params(wind, t, x, vw)
             turb = dryden_output(ts, su, sv, sw)
         for i in range(3):
             row[3 + i] = vw[i] + turb[i]  # q = 1: body axes are E axes
@@ -103,8 +93,6 @@ def sample_wind(wind, z, dt, n_steps, noise, out):
         row[10] = sv
         row[11] = sw
         if turb_on and k < n_steps:
-            Lu, Lv, Lw = scale_lengths(z, wind.z0, wind.min_height)
-            V = turbulence_airspeed(wind, vw, v_E, W_local)
             dryden_step(ts, V, Lu, Lv, Lw, dt, noise[k + 1])
 
 
