@@ -103,10 +103,8 @@ def yaw_quat(psi):
 
 
 @njit(cache=True, inline="always")
-def _desired_attitude(f, psi):
-    """Tuple form of :func:`desired_attitude`."""
-    c = math.cos(psi)
-    s = math.sin(psi)
+def _desired_attitude_cs(f, c, s, iq):
+    """:func:`_desired_attitude` with ``cos psi``, ``sin psi`` and the yaw quaternion given."""
     a1 = c * f[0] + s * f[1]  # a = R1(i)^T f
     a2 = -s * f[0] + c * f[1]
     a3 = f[2]
@@ -116,9 +114,15 @@ def _desired_attitude(f, psi):
     elif U + a3 <= 1e-12 * U:
         w = (0.0, 1.0, 0.0, 0.0)
     else:
-        den = math.sqrt(2.0 * U * (U + a3))  # Eq. (31), the tilt w (our derivation)
-        w = ((U + a3) / den, -a2 / den, a1 / den, 0.0)
-    return _qmul(_yaw_quat(psi), w), U  # Eq. (29): R_d = R1(i) R2(w)
+        iden = 1.0 / math.sqrt(2.0 * U * (U + a3))  # Eq. (31), the tilt w (our derivation)
+        w = ((U + a3) * iden, -a2 * iden, a1 * iden, 0.0)
+    return _qmul(iq, w), U  # Eq. (29): R_d = R1(i) R2(w)
+
+
+@njit(cache=True, inline="always")
+def _desired_attitude(f, psi):
+    """Tuple form of :func:`desired_attitude`."""
+    return _desired_attitude_cs(f, math.cos(psi), math.sin(psi), _yaw_quat(psi))
 
 
 @njit(cache=True)
@@ -138,11 +142,9 @@ def _sub(a, b):
 
 
 @njit(cache=True, inline="always")
-def _feedforward_rates(f0, f1, f2, psi):
-    """Tuple form of :func:`feedforward_rates`."""
-    ps, ps1, ps2 = psi[0], psi[1], psi[2]
-    c = math.cos(ps)
-    s = math.sin(ps)
+def _feedforward_rates_cs(f0, f1, f2, psi, c, s, iq):
+    """:func:`_feedforward_rates` with ``cos psi``, ``sin psi`` and the yaw quaternion given."""
+    ps1, ps2 = psi[1], psi[2]
     # a = Rz^T f and its derivatives; (Rz^T)' x = -psi' e3 x (Rz^T x)
     b1 = (c * f1[0] + s * f1[1], -s * f1[0] + c * f1[1], f1[2])
     b2 = (c * f2[0] + s * f2[1], -s * f2[0] + c * f2[1], f2[2])
@@ -154,28 +156,28 @@ def _feedforward_rates(f0, f1, f2, psi):
         b2[1] - ps1 * b1[0] - ps2 * a[0] - ps1 * a_1[0],
         b2[2],
     )
-    sa = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    n = (a[0] / sa, a[1] / sa, a[2] / sa)
+    isa = 1.0 / math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    n = (a[0] * isa, a[1] * isa, a[2] * isa)
     s1 = n[0] * a_1[0] + n[1] * a_1[1] + n[2] * a_1[2]
     n1 = (
-        (a_1[0] - s1 * n[0]) / sa,
-        (a_1[1] - s1 * n[1]) / sa,
-        (a_1[2] - s1 * n[2]) / sa,
+        (a_1[0] - s1 * n[0]) * isa,
+        (a_1[1] - s1 * n[1]) * isa,
+        (a_1[2] - s1 * n[2]) * isa,
     )
     s2 = n1[0] * a_1[0] + n1[1] * a_1[1] + n1[2] * a_1[2] + n[0] * a_2[0] + n[1] * a_2[1]
     s2 += n[2] * a_2[2]
     n2 = (
-        (a_2[0] - s2 * n[0] - 2.0 * s1 * n1[0]) / sa,
-        (a_2[1] - s2 * n[1] - 2.0 * s1 * n1[1]) / sa,
-        (a_2[2] - s2 * n[2] - 2.0 * s1 * n1[2]) / sa,
+        (a_2[0] - s2 * n[0] - 2.0 * s1 * n1[0]) * isa,
+        (a_2[1] - s2 * n[1] - 2.0 * s1 * n1[1]) * isa,
+        (a_2[2] - s2 * n[2] - 2.0 * s1 * n1[2]) * isa,
     )
     # tilt quaternion w = [w0, -n2 g, n1 g, 0], g = 1 / (2 w0)
     w0 = math.sqrt(0.5 * (1.0 + n[2]))
-    w0_1 = n1[2] / (4.0 * w0)
-    w0_2 = (n2[2] - 4.0 * w0_1 * w0_1) / (4.0 * w0)
-    g = 0.5 / w0
-    g1 = -w0_1 / (2.0 * w0 * w0)
-    g2 = -w0_2 / (2.0 * w0 * w0) + w0_1 * w0_1 / (w0 * w0 * w0)
+    g = 0.5 / w0  # 1 / (2 w0)
+    w0_1 = 0.5 * g * n1[2]  # n3' / (4 w0)
+    w0_2 = 0.5 * g * (n2[2] - 4.0 * w0_1 * w0_1)
+    g1 = -2.0 * g * g * w0_1  # -w0' / (2 w0^2)
+    g2 = -2.0 * g * g * w0_2 + 8.0 * g * g * g * w0_1 * w0_1
     w1 = -n[1] * g
     w1_1 = -(n1[1] * g + n[1] * g1)
     w1_2 = -(n2[1] * g + 2.0 * n1[1] * g1 + n[1] * g2)
@@ -199,8 +201,15 @@ def _feedforward_rates(f0, f1, f2, psi):
     t2 = _RTv(R2, (om1[0], om1[1], om1[2] + ps2))
     cr = _cross(Om2, wd)
     wdd = (t2[0] - cr[0], t2[1] - cr[1], t2[2] - cr[2])
-    q_ff = _qmul(_yaw_quat(ps), wq)
+    q_ff = _qmul(iq, wq)
     return q_ff, wd, wdd
+
+
+@njit(cache=True, inline="always")
+def _feedforward_rates(f0, f1, f2, psi):
+    """Tuple form of :func:`feedforward_rates`."""
+    ps = psi[0]
+    return _feedforward_rates_cs(f0, f1, f2, psi, math.cos(ps), math.sin(ps), _yaw_quat(ps))
 
 
 @njit(cache=True)
@@ -218,13 +227,23 @@ def feedforward_rates(f0, f1, f2, psi):
 
 
 @njit(cache=True, inline="always")
-def _feedforward_state(traj, t, m, g):
-    """Tuple form of :func:`feedforward_state`: ``(rd, psi, q_ff, w_d, w_d')``."""
+def _feedforward_state_cs(traj, t, m, g):
+    """:func:`_feedforward_state` plus ``(cos psi_d, sin psi_d, i)`` for reuse."""
     rd, psi = _desired(traj, t)
     f0 = (m * rd[2][0], m * rd[2][1], m * (rd[2][2] + g))  # f = m r_d'' - f_g
     f1 = (m * rd[3][0], m * rd[3][1], m * rd[3][2])
     f2 = (m * rd[4][0], m * rd[4][1], m * rd[4][2])
-    q_ff, wd, wdd = _feedforward_rates(f0, f1, f2, psi)
+    c = math.cos(psi[0])
+    s = math.sin(psi[0])
+    iq = _yaw_quat(psi[0])
+    q_ff, wd, wdd = _feedforward_rates_cs(f0, f1, f2, psi, c, s, iq)
+    return rd, psi, q_ff, wd, wdd, c, s, iq
+
+
+@njit(cache=True, inline="always")
+def _feedforward_state(traj, t, m, g):
+    """Tuple form of :func:`feedforward_state`: ``(rd, psi, q_ff, w_d, w_d')``."""
+    rd, psi, q_ff, wd, wdd, _c, _s, _iq = _feedforward_state_cs(traj, t, m, g)
     return rd, psi, q_ff, wd, wdd
 
 
@@ -248,7 +267,7 @@ def _controller(ctrl, veh, traj, x, t, mem, aux):
     m = veh.m
     g = veh.g
     J = veh.J
-    rd, psi, q_ff, wd, wdd = _feedforward_state(traj, t, m, g)
+    rd, psi, q_ff, wd, wdd, cpsi, spsi, iq = _feedforward_state_cs(traj, t, m, g)
     re = (x[0] - rd[0][0], x[1] - rd[0][1], x[2] - rd[0][2])  # Eq. (24)
     ve = (x[3] - rd[1][0], x[4] - rd[1][1], x[5] - rd[1][2])  # Eq. (25)
     q = (x[6], x[7], x[8], x[9])
@@ -279,7 +298,7 @@ def _controller(ctrl, veh, traj, x, t, mem, aux):
         )
     # u1 is the total non-aerodynamic force f_g + R f_p (Eq. 26); the laws give it directly
     f = (u1[0], u1[1], u1[2] + m * g)  # f = u1 - f_g (Eq. 52)
-    qd, Unorm = _desired_attitude(f, psi[0])
+    qd, Unorm = _desired_attitude_cs(f, cpsi, spsi, iq)
     R = _rot(q)
     if ctrl.thrust == THRUST_PROJECTED:
         U1 = f[0] * R[2] + f[1] * R[5] + f[2] * R[8]  # f . (R e3)
