@@ -557,12 +557,13 @@ def _seed_stats(rows, sc, ctrl, variant, metric):
         and r["variant"] == variant
         and r["study"] != "dt"
     )
+    n_ok = vals.size
     vals = vals[np.isfinite(vals)]
     if vals.size == 0:
-        return f"n/a ({n_all} runs, none ok)"
+        return f"n/a ({n_ok} of {n_all} runs ok, none with a value)"
     return (
         f"{np.mean(vals):.3g} +- {np.std(vals, ddof=1) if vals.size > 1 else 0:.2g} "
-        f"[{np.min(vals):.3g}, {np.max(vals):.3g}] ({vals.size}/{n_all} ok)"
+        f"[{np.min(vals):.3g}, {np.max(vals):.3g}] (over {vals.size} of {n_all} runs)"
     )
 
 
@@ -602,6 +603,42 @@ INTERPRETATIONS = (
     ("`controller.rate`", "every RK4 step (zero-order hold)", "any rate in Hz", "control-rate"),
     ("`wind.min_height`", "0.1 m", "> 0", "height-clamp"),
 )
+
+
+def _dt_verdict(rows) -> str:
+    """How far the 1-ms runs of the dt study are from the 0.5-ms runs."""
+    worst = 0.0
+    n = 0
+    dtd = []
+    for r in rows:
+        if r["study"] != "dt" or r["dt"] != 1e-3:
+            continue
+        for q in rows:
+            if not (
+                q["study"] == "dt"
+                and q["dt"] == 5e-4
+                and (q["scenario"], q["controller"]) == (r["scenario"], r["controller"])
+            ):
+                continue
+            if r["status"] == "ok" and q["status"] == "ok":
+                for k in ("rms_pos_after20", "peak_rotor", "final_pos_err"):
+                    if math.isfinite(r[k]) and q[k] != 0:
+                        worst = max(worst, abs(r[k] / q[k] - 1.0))
+                        n += 1
+            elif r["status"] != "ok" and q["status"] != "ok":
+                dtd.append(abs(r["diverged_at"] - q["diverged_at"]))
+    out = (
+        f"Between dt = 1 ms (the default) and 0.5 ms the flown runs' metrics differ by at most "
+        f"{worst:.1e} (relative, {n} comparisons): the default step is converged."
+        if n
+        else "No pair of flown runs at 1 ms and 0.5 ms to compare."
+    )
+    if dtd:
+        out += (
+            f" Runs that diverge at both steps do so at times at most {max(dtd) * 1e3:.1f} ms "
+            "apart."
+        )
+    return out
 
 
 def _header(a, *names):
@@ -722,7 +759,7 @@ def write_report(out: Path, rows, claims, seed, quick, figures) -> None:
             f"{_f(r['rms_pos_after20'], '', 6)} | {_f(r['peak_rotor'], '', 6)} | "
             f"{_f(r['final_pos_err'], '', 6)} |"
         )
-    a("\nThe default dt = 1 ms is converged when these agree to the digits shown.\n")
+    a("\n" + _dt_verdict(rows) + "\n")
 
     a("## Figures\n")
     for p in figures:
