@@ -448,9 +448,11 @@ def test_controller_rate_holds_command_and_still_tracks():
     assert np.all(blocks == blocks[:, :1, :])  # constant within each 10-step block
     assert np.all(np.any(blocks[1:, 0] != blocks[:-1, 0], axis=1))  # and changes between
     assert res["pos_err"].max() < 0.5 and res["att_err"].max() < 0.02
-    # the error comes from the hold: every step at the same dt tracks far better
+    # the error comes from the hold: every step at the same dt tracks about 10x better
+    # (measured 1.0e-3 m held vs 1.0e-4 m; an earlier 100x bound rested on a logging bug
+    # that showed the reference of the last controller call instead of r_d(t))
     full = run("calm", *base)
-    assert full["pos_err"].max() < 0.01 * res["pos_err"].max()
+    assert full["pos_err"].max() < 0.2 * res["pos_err"].max()
 
 
 def test_projected_thrust_is_f_on_body_z():

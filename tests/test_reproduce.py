@@ -208,7 +208,6 @@ def test_a_rows_command_regenerates_its_metrics(quick_dir, tmp_path):
         arr,
         "ok",
         math.nan,
-        cfg.simulation.duration,
         cfg.vehicle.hover_speed,
         cfg.rsmc.delta_p,
         cfg.rsmc.delta_a,

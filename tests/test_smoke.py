@@ -14,8 +14,7 @@ def test_run_hover_writes_three_files_with_hover_speed(tmp_path):
         main(["run", "hover", "--out", str(out), "--quiet", "--set", "simulation.duration=1"]) == 0
     )
     t = pq.read_table(out / "timeseries.parquet")
-    hover = math.sqrt(135 * 9.81 / (4 * 0.0047))
-    assert abs(hover - 265.4) < 0.05
+    hover = math.sqrt(135 * 9.81 / (4 * 0.0047))  # 265.41 rad/s, the hover speed
     for j in range(1, 5):
         col = t[f"rotor_{j}"].to_numpy()
         assert abs(col - hover).max() < 1e-9

@@ -65,12 +65,9 @@ def draw_dispersions(spec: dict, child: np.random.SeedSequence) -> dict:
     return out
 
 
-def run_config(base: Config, child, run_seed: int) -> tuple[Config, dict]:
-    """The config of one batch run: dispersions applied and the run's seed set."""
-    disp = draw_dispersions(base.dispersions, child)
-    values = dict(disp)
-    values["simulation.seed"] = run_seed
-    return with_values(base, values), disp
+def run_config(base: Config, disp: dict, run_seed: int) -> Config:
+    """The config of one batch run: its dispersed values applied and its seed set."""
+    return with_values(base, {**disp, "simulation.seed": run_seed})
 
 
 @dataclass
@@ -152,13 +149,12 @@ def simulate_batch(
     rows: list = [None] * n_runs
     kept: list = [None] * n_runs if keep_timeseries else None
     local = threading.local()
-    nrows = n_log_rows(config)
 
     def work(i):
         t0 = time.perf_counter()
         disp = draw_dispersions(config.dispersions, kids[i])
         try:
-            cfg = with_values(config, {**disp, "simulation.seed": seeds[i]})
+            cfg = run_config(config, disp, seeds[i])
         except ConfigError as exc:
             # an out-of-range draw spoils this run only; its values are kept to show why
             m = {k: math.nan for k in metrics_mod.NUMERIC_METRICS}
@@ -166,6 +162,7 @@ def simulate_batch(
             m["reason"] = str(exc)
             rows[i] = (m, disp, 0.0)
             return
+        nrows = n_log_rows(cfg)
         buf = getattr(local, "buf", None)
         if buf is None or buf.shape[0] < nrows:
             buf = local.buf = np.empty((nrows, loop.NCOL))
@@ -174,14 +171,16 @@ def simulate_batch(
             data,
             status.state,
             status.time,
-            cfg.simulation.duration,
             cfg.vehicle.hover_speed,
             cfg.rsmc.delta_p,
             cfg.rsmc.delta_a,
         )
         m["reason"] = status.reason
         if kept is not None:
-            kept[i] = Result(data=data[::keep_every].copy(), config=cfg, status=status)
+            # the kept rows are every keep_every-th logged row: say so in their config
+            every = cfg.simulation.log_every * keep_every
+            kcfg = with_values(cfg, {"simulation.log_every": every})
+            kept[i] = Result(data=data[::keep_every].copy(), config=kcfg, status=status)
         rows[i] = (m, disp, time.perf_counter() - t0)
 
     def run_and_report(i):
@@ -210,20 +209,6 @@ def simulate_batch(
         out[k] = np.array([r[0][k] for r in rows], dtype=float)
     out["wall_time"] = np.array([r[2] for r in rows], dtype=float)
     return BatchResult(metrics=out, n_runs=n_runs, seed=seed, wall_time=wall, timeseries=kept)
-
-
-def replay_command(scenario: str, run_seed: int, disp: dict, extra_sets=()) -> str:
-    """The ``quadwind run`` command that replays one batch run alone.
-
-    ``extra_sets`` are further overrides, as ``"section.key=value"`` strings or
-    ``(key, value)`` pairs; floats are written with ``repr`` so they parse back exactly.
-    """
-    parts = ["quadwind", "run", scenario, "--seed", str(run_seed)]
-    pairs = [tuple(e.split("=", 1)) if isinstance(e, str) else tuple(e) for e in extra_sets]
-    for k, v in pairs + sorted(disp.items()):
-        parts += ["--set", f"{k}={v!r}" if isinstance(v, float) else f"{k}={v}"]
-    parts += ["--out", "replay"]
-    return " ".join(parts)
 
 
 def run_batch_cli(args) -> int:
@@ -266,4 +251,4 @@ def run_batch_cli(args) -> int:
     return 0
 
 
-__all__ = ["BatchResult", "Status", "simulate_batch", "run_seeds", "replay_command"]
+__all__ = ["BatchResult", "Status", "simulate_batch", "run_seeds"]

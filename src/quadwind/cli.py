@@ -44,12 +44,13 @@ def _load(args):
 
 
 def cmd_run(args) -> int:
-    from .output import write_run
+    from .output import check_out, write_run
     from .sim import simulate
 
     if args.format not in ("parquet", "csv"):
         raise ConfigError(f"--format {args.format}: allowed: parquet, csv")
     cfg = _load(args)
+    check_out(args.out, args.force)  # before the flight, not after it
     res = simulate(cfg)
     write_run(Path(args.out), res, fmt=args.format, force=args.force)
     if not args.quiet:
@@ -174,8 +175,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import shlex
+
+    from .output import COMMAND
+
     ap = build_parser()
     args = ap.parse_args(argv)
+    COMMAND[0] = shlex.join(["quadwind", *(sys.argv[1:] if argv is None else argv)])
     try:
         return int(args.func(args) or 0)
     except ConfigError as exc:

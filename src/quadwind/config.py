@@ -372,6 +372,15 @@ class Config:
                 )
         if self.wind.enabled:
             _check_schedule_nonneg(self.wind.speed, dur)
+        rate = self.controller.rate
+        if rate > 0:
+            steps = 1.0 / (rate * self.simulation.dt)
+            if steps < 1.0 - 1e-9 or abs(steps - round(steps)) > 1e-6 * steps:
+                raise ConfigError(
+                    f"controller.rate = {rate:g} Hz: must hold the command for a whole number "
+                    f"of steps of simulation.dt = {self.simulation.dt:g} s (1/(rate dt) = "
+                    f"{steps:.4g}); e.g. {1.0 / self.simulation.dt:g} / n Hz"
+                )
         if self.controller.kind != "none" and math.isfinite(self.vehicle.max_rotor_speed):
             hov = self.vehicle.hover_speed
             if self.vehicle.max_rotor_speed < hov:
@@ -614,6 +623,11 @@ def _check_dispersions(data: dict) -> dict:
             raise ConfigError(
                 f"dispersions.{key}: must name a parameter as 'section.key', e.g. 'vehicle.mass'"
             )
+        if sec == "simulation":
+            raise ConfigError(
+                f"dispersions.{key}: [simulation] settings (step, duration, logging, guards) "
+                "cannot vary per run; disperse a physical parameter instead"
+            )
         fields = {f.name: f for f in dataclasses.fields(SECTIONS[sec])}
         if name not in fields or fields[name].metadata.get("kind") not in ("float", "gain"):
             numeric = [n for n, f in fields.items() if f.metadata.get("kind") in ("float", "gain")]
@@ -745,7 +759,8 @@ def load_data(source: str, _depth: int = 0) -> dict:
     if _depth > 8:
         raise ConfigError(f"{source}: 'base' chain is deeper than 8 (a cycle?)")
     p = Path(source)
-    if p.suffix == ".toml" or p.exists():
+    # a path only if it says so: a folder named like a built-in (e.g. --out hover) must not hide it
+    if p.suffix == ".toml" or p.is_file():
         if not p.is_file():
             raise ConfigError(f"{source}: no such file")
         data = _parse_toml(p.read_text(), str(p))

@@ -72,30 +72,7 @@ METRIC_COLUMNS = (
 NUMERIC_METRICS = tuple(m for m in METRIC_COLUMNS if m != "status")
 
 
-def _col(data, name):
-    return data[:, _IDX[name]]
-
-
-def _stat(x, fn):
-    return float(fn(x)) if x.size else math.nan
-
-
-def _rms(x):
-    return math.sqrt(float(np.mean(x * x))) if x.size else math.nan
-
-
-def time_to_converge(t, err, tol=1.0):
-    """First time after which ``err`` stays below ``tol``; NaN if it never settles."""
-    bad = np.nonzero(err >= tol)[0]
-    if bad.size == 0:
-        return float(t[0])
-    last = bad[-1]
-    if last + 1 >= t.size:
-        return math.nan
-    return float(t[last + 1])
-
-
-def compute(data, status_state, diverged_at, duration, hover_speed, delta_p, delta_a, tol=1.0):
+def compute(data, status_state, diverged_at, hover_speed, delta_p, delta_a, tol=1.0):
     """Metrics of one run from its log array ``data`` (rows x COLUMNS).
 
     A diverged run gets its metrics over the data it has, and ``status`` says so.
@@ -170,7 +147,6 @@ def of_result(res, tol=1.0):
         res.data,
         res.status.state,
         res.status.time,
-        cfg.simulation.duration,
         cfg.vehicle.hover_speed,
         cfg.rsmc.delta_p,
         cfg.rsmc.delta_a,

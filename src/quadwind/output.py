@@ -10,7 +10,6 @@ import json
 import os
 import platform
 import shutil
-import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -19,6 +18,9 @@ import numpy as np
 
 from .config import ConfigError, dumps_toml
 from .sim import COLUMN_DOCS, COLUMN_NAMES, COLUMN_UNITS, Result, config_hash
+
+#: The command line of this process, set by :func:`quadwind.cli.main` (empty from the API).
+COMMAND = [""]
 
 
 def version() -> str:
@@ -104,21 +106,27 @@ def run_meta(result: Result, extra: dict | None = None) -> dict:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "numba": numba.__version__,
-        "command": " ".join(sys.argv) if sys.argv else "",
+        "command": COMMAND[0],
     }
     if extra:
         meta.update(extra)
     return meta
 
 
-@contextmanager
-def atomic_dir(out: Path, force: bool = False):
-    """Yield a temporary directory that replaces ``out`` only if the block succeeds."""
+def check_out(out: Path, force: bool = False) -> Path:
+    """Refuse an ``--out`` that is a file, or a non-empty directory without ``force``."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a directory")
     if out.exists() and any(out.iterdir()) and not force:
         raise ConfigError(f"--out {out}: directory exists and is not empty; use --force to replace")
+    return out
+
+
+@contextmanager
+def atomic_dir(out: Path, force: bool = False):
+    """Yield a temporary directory that replaces ``out`` only if the block succeeds."""
+    out = check_out(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:

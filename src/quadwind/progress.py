@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import sys
+import threading
 import time
 
 
 class Progress:
-    """Call :meth:`update` as work finishes; prints at most a few times a second."""
+    """Call :meth:`update` as work finishes (from any thread); prints a few times a second."""
 
     def __init__(self, total: int, label: str = "runs", enabled: bool = True, stream=None):
         self.total = max(int(total), 0)
@@ -17,13 +18,15 @@ class Progress:
         self._last = 0.0
         self.stream = stream or sys.stderr
         self.enabled = enabled
+        self._lock = threading.Lock()
 
     def update(self, n: int = 1) -> None:
-        self.done += n
-        now = time.perf_counter()
-        if self.enabled and (now - self._last > 0.2 or self.done >= self.total):
-            self._last = now
-            self._draw(now)
+        with self._lock:  # worker threads report concurrently
+            self.done += n
+            now = time.perf_counter()
+            if self.enabled and (now - self._last > 0.2 or self.done >= self.total):
+                self._last = now
+                self._draw(now)
 
     def _draw(self, now: float) -> None:
         el = now - self.t0

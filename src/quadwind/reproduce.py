@@ -153,7 +153,7 @@ def plan(seed: int = 1, quick: bool = False) -> list[RunSpec]:
 def _cached_metrics(d: Path, chash: str, version: str):
     try:
         meta = json.loads((d / "meta.json").read_text())
-        if meta.get("config_hash") != chash or meta.get("quadwind_version") != version:
+        if meta.get("config_hash") != chash or meta.get("code") != version:
             return None
         if not (d / "timeseries.parquet").is_file():
             return None
@@ -166,15 +166,19 @@ def _cached_metrics(d: Path, chash: str, version: str):
 
 
 def execute(spec: RunSpec, runs_dir: Path) -> dict:
-    """Run one spec (or reuse its finished directory) and return its metrics row."""
-    from . import __version__
+    """Run one spec (or reuse its finished directory) and return its metrics row.
+
+    A finished run is reused only if its config hash and the code fingerprint (every source
+    file of the package) match: a code change recomputes it.
+    """
+    from .fingerprint import code_fingerprint
     from .output import atomic_dir, write_run_files
     from .sim import Result, config_hash, simulate
 
     cfg = spec.config()
     chash = config_hash(cfg)
     d = runs_dir / spec.run_id
-    m = _cached_metrics(d, chash, __version__)
+    m = _cached_metrics(d, chash, code_fingerprint())
     reused = m is not None
     if m is None:
         res = simulate(cfg)
@@ -183,9 +187,8 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
         stored = Result(data=res.data[::every], config=cfg, status=res.status)
         stored.wall_time = res.wall_time
         with atomic_dir(d, force=True) as tmp:
-            write_run_files(
-                tmp, stored, extra_meta={"stored_every": every, "command": spec.command()}
-            )
+            extra = {"stored_every": every, "command": spec.command(), "code": code_fingerprint()}
+            write_run_files(tmp, stored, extra_meta=extra)
             mj = {**m, "metrics_version": metrics_mod.METRICS_VERSION}
             (tmp / "metrics.json").write_text(json.dumps(mj, indent=1, default=_json_num) + "\n")
     row = {

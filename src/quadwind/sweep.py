@@ -47,6 +47,7 @@ import numpy as np
 from . import __version__
 from . import config as config_mod
 from .config import Config, ConfigError
+from .fingerprint import code_fingerprint
 from .metrics import METRICS_VERSION, NUMERIC_METRICS
 
 #: Bumped when the layout of ``DIR/results`` or the key derivation changes.
@@ -368,6 +369,7 @@ def load_study(source: str, quick: bool = False) -> Study:
     canonical = {
         "format": SWEEP_FORMAT,
         "quadwind": __version__,
+        "code": code_fingerprint(),
         "metrics_version": METRICS_VERSION,
         "study": {
             "base": st.get("base"),

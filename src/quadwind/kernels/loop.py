@@ -44,6 +44,7 @@ from .control import (
 )
 from .dynamics import _injected, _motor_advance, _rk4_into
 from .quat import _euler, _qconjmul, _rot, _RTv
+from .trajectory import _desired
 from .vehicle import _aero_wrench
 from .wind import (
     _dryden_output,
@@ -246,6 +247,11 @@ def run_flight(veh, aero, wind, ctrl, traj, dist, sim, x0, Om_init, noise, log):
     """
     dt = sim.dt
     n = sim.n_steps
+    # the loop indexes without bounds checks: refuse buffers that are too small
+    if log.shape[0] < n // sim.log_every + 1 or log.shape[1] < NCOL:
+        raise ValueError("run_flight: log buffer too small for n_steps // log_every + 1 rows")
+    if wind.enabled and wind.turb_on and noise.shape[0] < n + 1:
+        raise ValueError("run_flight: noise needs n_steps + 1 rows")
     x = x0.copy()
     xn = np.empty(NX)
     kbuf = np.empty((5, NX))
@@ -278,6 +284,13 @@ def run_flight(veh, aero, wind, ctrl, traj, dist, sim, x0, Om_init, noise, log):
                 reference_only(traj, t, veh.m, veh.g, aux)
             else:
                 Omc = _controller(ctrl, veh, traj, x, t, mem, aux)
+        else:
+            # the command is held, but the path's reference (logged, and the guard) is r_d(t_k)
+            rdk, psik = _desired(traj, t)
+            for i in range(3):
+                aux[A_RD + i] = rdk[0][i]
+                aux[A_VD + i] = rdk[1][i]
+            aux[A_PSID] = psik[0]
         if ideal:
             Om = Omc
         logging = k % sim.log_every == 0

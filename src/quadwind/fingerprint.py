@@ -1,0 +1,57 @@
+"""A fingerprint of the code that produces numbers, for caches that must not go stale.
+
+Two caches depend on more than a version string:
+
+- numba's on-disk cache is invalidated only when the *decorated function's own file*
+  changes, not when a function it calls (or inlines) from another file does.
+  :func:`refresh_numba_cache` deletes the package's cached machine code whenever the
+  fingerprint of the jitted sources changes, so a kernel edit can never run stale code.
+- results reused by ``quadwind reproduce`` and ``quadwind sweep`` are keyed on
+  :func:`code_fingerprint`, so a code change recomputes them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from functools import lru_cache
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent
+STAMP = "quadwind-code.stamp"
+
+
+def _digest(paths) -> str:
+    h = hashlib.sha256()
+    for p in sorted(paths):
+        h.update(str(p.relative_to(PACKAGE)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+@lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """Hash of every Python source file of the package."""
+    return _digest(PACKAGE.rglob("*.py"))
+
+
+def refresh_numba_cache() -> None:
+    """Drop the package's numba cache files if the jitted sources changed since written.
+
+    Best effort: a read-only install (where numba caches elsewhere or not at all) is left
+    alone.
+    """
+    try:
+        import numba
+
+        jitted = [p for p in PACKAGE.rglob("*.py") if "njit" in p.read_text()]
+        key = f"{_digest(jitted)} numba {numba.__version__}"
+        stamp = PACKAGE / "kernels" / "__pycache__" / STAMP
+        if stamp.is_file() and stamp.read_text() == key:
+            return
+        for pat in ("*.nbi", "*.nbc"):
+            for f in PACKAGE.rglob(pat):
+                f.unlink(missing_ok=True)
+        stamp.parent.mkdir(exist_ok=True)
+        stamp.write_text(key)
+    except OSError:
+        pass
