@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -812,6 +813,19 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+_BARE = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*")
+
+
+def set_literal(v: Any) -> str:
+    """A ``--set`` value that parses back to exactly ``v`` (simple strings as bare words)."""
+    if isinstance(v, str) and _BARE.fullmatch(v) and v not in ("true", "false", "inf", "nan"):
+        return v  # parse_set_value returns a bare word as a string
+    try:
+        return _toml_value(v)
+    except TypeError:
+        raise ConfigError(f"cannot use {v!r} as a parameter value") from None
 
 
 def dumps_toml(data: dict) -> str:

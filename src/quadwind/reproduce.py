@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics as metrics_mod
-from .config import ConfigError, load
+from .config import ConfigError, load, set_literal
 
 SCENARIOS = ("paper-s1", "paper-s2")
 CONTROLLERS = ("rsmc", "pd")
@@ -98,7 +98,7 @@ class RunSpec:
         if self.duration:
             out.append(f"simulation.duration={self.duration!r}")
         for k, v in VARIANTS[self.variant][0].items():
-            out.append(f"{k}={_toml_literal(v)}")
+            out.append(f"{k}={set_literal(v)}")
         return out
 
     def config(self):
@@ -106,15 +106,6 @@ class RunSpec:
 
     def command(self) -> str:
         return "quadwind run " + self.scenario + "".join(f" --set {s}" for s in self.sets())
-
-
-def _toml_literal(v) -> str:
-    """A ``--set`` value that parses back to ``v``."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return f'"{v}"'
-    return repr(v)
 
 
 def plan(seed: int = 1, quick: bool = False) -> list[RunSpec]:

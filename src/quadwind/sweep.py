@@ -40,7 +40,6 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -199,25 +198,7 @@ def _check_key(key: str, where: str) -> None:
         )
 
 
-def toml_literal(v: Any) -> str:
-    """A ``--set`` value that parses back to exactly ``v``."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*", v) and v not in ("true", "false", "inf", "nan"):
-            return v  # a bare word: parse_set_value returns it as a string
-        return json.dumps(v)
-    if isinstance(v, float):
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{k} = {toml_literal(x)}" for k, x in v.items()) + "}"
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(toml_literal(x) for x in v) + "]"
-    raise ConfigError(f"cannot use {v!r} as a parameter value")
+toml_literal = config_mod.set_literal  # one writer of --set values for the whole package
 
 
 def _pick(values: list, k: int) -> list:
