@@ -32,19 +32,23 @@ def version() -> str:
 ROW_GROUP = 16384  # rows per Parquet row group: bounds the memory of a write
 
 
-def _schema(names, extra_meta):
+def _schema(names, extra_meta, units=None, docs=None):
+    """Float64 fields with ``unit``/``description`` metadata (the flight log's by default)."""
     import pyarrow as pa
 
+    units = COLUMN_UNITS if units is None else units
+    docs = COLUMN_DOCS if docs is None else docs
     fields = [
         pa.field(
-            n,
-            pa.float64(),
-            metadata={"unit": COLUMN_UNITS.get(n, ""), "description": COLUMN_DOCS.get(n, "")},
+            n, pa.float64(), metadata={"unit": units.get(n, ""), "description": docs.get(n, "")}
         )
         for n in names
     ]
-    units = {n: COLUMN_UNITS.get(n, "") for n in names}
-    meta = {"quadwind": json.dumps({"units": units, **extra_meta}, default=str)}
+    meta = {
+        "quadwind": json.dumps(
+            {"units": {n: units.get(n, "") for n in names}, **extra_meta}, default=str
+        )
+    }
     return pa.schema(fields, metadata=meta)
 
 
@@ -76,15 +80,19 @@ def write_timeseries(path: Path, result: Result, fmt: str = "parquet") -> Path:
         units = {n: COLUMN_UNITS[n] for n in names}
         path.with_name("columns.json").write_text(json.dumps(units, indent=1) + "\n")
         return path
+    write_parquet(path, names, result.data, {"seed": result.config.simulation.seed})
+    return path
+
+
+def write_parquet(path: Path, names, data, extra_meta, units=None, docs=None) -> None:
+    """Write the columns of a row-major float array as Parquet, in row groups."""
     import pyarrow.parquet as pq
 
-    schema = _schema(names, {"seed": result.config.simulation.seed})
-    data = result.data
+    schema = _schema(names, extra_meta, units, docs)
     # dictionary encoding is useless for float data and costs ~1 MB of buffer per column
     with pq.ParquetWriter(path, schema, compression="zstd", use_dictionary=False) as w:
         for i in range(0, max(len(data), 1), ROW_GROUP):
             w.write_batch(_batch(schema, data[i : i + ROW_GROUP]), row_group_size=ROW_GROUP)
-    return path
 
 
 def run_meta(result: Result, extra: dict | None = None) -> dict:

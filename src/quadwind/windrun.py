@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import platform
-import sys
 import time
 from pathlib import Path
 
@@ -119,19 +118,6 @@ def wind_record(cfg: Config, height: float) -> np.ndarray:
     return out
 
 
-def _wind_table(data: np.ndarray, extra_meta: dict):
-    """A pyarrow table of the wind columns, units in field and schema metadata."""
-    import pyarrow as pa
-
-    fields = [
-        pa.field(name, pa.float64(), metadata={"unit": unit, "description": doc})
-        for name, unit, doc in WIND_COLUMNS
-    ]
-    arrays = [pa.array(np.ascontiguousarray(data[:, j])) for j in range(NWCOL)]
-    meta = {"quadwind": json.dumps({"units": WIND_UNITS, **extra_meta}, default=str)}
-    return pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
-
-
 def _check_args(args, cfg: Config) -> tuple[float, float, float]:
     """Validate ``--height``, ``--duration`` and ``--dt``; return them as floats."""
     z = float(args.height)
@@ -219,7 +205,7 @@ def run_wind_cli(args) -> int:
     anything is written.
     """
     from .cli import _load
-    from .output import atomic_dir, version
+    from .output import COMMAND, atomic_dir, version, write_parquet
     from .sim import config_hash
 
     cfg = _load(args)
@@ -260,13 +246,12 @@ def run_wind_cli(args) -> int:
         "wall_time_s": round(wall, 6),
         "python": platform.python_version(),
         "numpy": np.__version__,
-        "command": " ".join(sys.argv) if sys.argv else "",
+        "command": COMMAND[0],
     }
     with atomic_dir(out, args.force) as tmp:
-        import pyarrow.parquet as pq
-
         tmeta = {k: meta[k] for k in ("scenario", "seed", "height", "dt", "config_hash")}
-        pq.write_table(_wind_table(data, tmeta), tmp / "wind.parquet", compression="zstd")
+        docs = {c[0]: c[2] for c in WIND_COLUMNS}
+        write_parquet(tmp / "wind.parquet", WIND_NAMES, data, tmeta, WIND_UNITS, docs)
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
         if not args.no_figure:
             title = f"{cfg.scenario.name}: wind at z = {z:g} m (seed {cfg.simulation.seed})"
