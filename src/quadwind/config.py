@@ -130,7 +130,9 @@ class VehicleConfig:
 
     @property
     def hover_speed(self) -> float:
-        return math.sqrt(self.mass * self.g / (4.0 * self.kT))
+        from .kernels.vehicle import hover_speed  # the one implementation
+
+        return float(hover_speed(self.mass, self.g, self.kT))
 
 
 @dataclass(frozen=True)

@@ -22,18 +22,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from .config import Config, ConfigError, SimulationConfig
-from .kernels.loop import turbulence_params
-from .kernels.wind import (
-    dryden_init,
-    dryden_output,
-    dryden_step,
-    mean_wind_E,
-    schedule_eval,
-)
-from .state import IQ, IR, NX
+from .kernels.loop import NWCOL, sample_wind
 
 #: Columns of ``wind.parquet``: (name, unit, description), in order.
 WIND_COLUMNS = (
@@ -52,47 +43,7 @@ WIND_COLUMNS = (
 )
 WIND_NAMES = tuple(c[0] for c in WIND_COLUMNS)
 WIND_UNITS = {c[0]: c[1] for c in WIND_COLUMNS}
-NWCOL = len(WIND_COLUMNS)
-
-
-@njit(cache=True)
-def sample_wind(wind, z, dt, n_steps, noise, out):
-    """Fill ``out`` (``n_steps + 1`` rows of :data:`WIND_COLUMNS`) with the wind at height ``z``.
-
-    Mirrors the flight loop (:func:`quadwind.kernels.loop.run_flight`): row ``k`` is time
-    ``k dt``; the turbulence of row ``k`` is the output of the normalised Dryden state
-    scaled by the intensities at ``t_k``; the state then advances over ``dt`` with the
-    scale lengths and airspeed of ``t_k`` and the noise row ``k + 1`` (row 0 draws the
-    stationary initial state).
-    """
-    turb_on = wind.enabled and wind.turb_on
-    ts = np.zeros(5)
-    if turb_on:
-        ts = dryden_init(noise[0])
-    x = np.zeros(NX)  # a point at height z that does not move, body axes = E axes
-    x[IR + 2] = z
-    x[IQ] = 1.0
-    for k in range(n_steps + 1):
-        t = k * dt
-        row = out[k]
-        row[0] = t
-        vw = mean_wind_E(wind, t, z)
-        row[1] = math.sqrt(vw[0] * vw[0] + vw[1] * vw[1])  # W(z): the mean wind is horizontal
-        row[2] = schedule_eval(t, wind.dir_end, wind.dir_v0, wind.dir_rate) if wind.enabled else 0.0
-        su = sv = sw = 0.0
-        turb = np.zeros(3)
-        if turb_on:
-            # the flight loop's own function, so the sampler cannot drift from it
-            su, sv, sw, Lu, Lv, Lw, V = turbulence_params(wind, t, x, vw)
-            turb = dryden_output(ts, su, sv, sw)
-        for i in range(3):
-            row[3 + i] = vw[i] + turb[i]  # q = 1: body axes are E axes
-            row[6 + i] = turb[i]
-        row[9] = su
-        row[10] = sv
-        row[11] = sw
-        if turb_on and k < n_steps:
-            dryden_step(ts, V, Lu, Lv, Lw, dt, noise[k + 1])
+assert len(WIND_COLUMNS) == NWCOL  # the kernel's row layout
 
 
 def wind_record(cfg: Config, height: float) -> np.ndarray:

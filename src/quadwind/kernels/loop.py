@@ -26,7 +26,7 @@ from ..codes import (
     STATUS_POSITION,
     STATUS_RATE,
 )
-from ..state import NX
+from ..state import IQ, IR, NX
 from .control import (
     A_PSID,
     A_QD,
@@ -50,8 +50,11 @@ from .wind import (
     _dryden_output,
     _mean_wind,
     dryden_init,
+    dryden_output,
+    dryden_step,
     dryden_step_row,
     intensities,
+    mean_wind_E,
     scale_lengths,
     schedule_eval,
     turbulence_airspeed,
@@ -330,3 +333,49 @@ def run_flight(veh, aero, wind, ctrl, traj, dist, sim, x0, Om_init, noise, log):
         if turb_on:
             dryden_step_row(ts, V, Lu, Lv, Lw, dt, noise, k + 1)
     return status, nrow, fail_time
+
+
+#: Width of a row of :func:`sample_wind` (``quadwind.windrun.WIND_COLUMNS`` names them).
+NWCOL = 12
+
+
+@njit(cache=True)
+def sample_wind(wind, z, dt, n_steps, noise, out):
+    """Fill ``out`` (``n_steps + 1`` rows, ``NWCOL`` wide) with the wind at height ``z``.
+
+    The columns are ``quadwind.windrun.WIND_COLUMNS``; used by ``quadwind wind``.
+
+    Mirrors the flight loop (:func:`quadwind.kernels.loop.run_flight`): row ``k`` is time
+    ``k dt``; the turbulence of row ``k`` is the output of the normalised Dryden state
+    scaled by the intensities at ``t_k``; the state then advances over ``dt`` with the
+    scale lengths and airspeed of ``t_k`` and the noise row ``k + 1`` (row 0 draws the
+    stationary initial state).
+    """
+    turb_on = wind.enabled and wind.turb_on
+    ts = np.zeros(5)
+    if turb_on:
+        ts = dryden_init(noise[0])
+    x = np.zeros(NX)  # a point at height z that does not move, body axes = E axes
+    x[IR + 2] = z
+    x[IQ] = 1.0
+    for k in range(n_steps + 1):
+        t = k * dt
+        row = out[k]
+        row[0] = t
+        vw = mean_wind_E(wind, t, z)
+        row[1] = math.sqrt(vw[0] * vw[0] + vw[1] * vw[1])  # W(z): the mean wind is horizontal
+        row[2] = schedule_eval(t, wind.dir_end, wind.dir_v0, wind.dir_rate) if wind.enabled else 0.0
+        su = sv = sw = 0.0
+        turb = np.zeros(3)
+        if turb_on:
+            # the flight loop's own function, so the sampler cannot drift from it
+            su, sv, sw, Lu, Lv, Lw, V = turbulence_params(wind, t, x, vw)
+            turb = dryden_output(ts, su, sv, sw)
+        for i in range(3):
+            row[3 + i] = vw[i] + turb[i]  # q = 1: body axes are E axes
+            row[6 + i] = turb[i]
+        row[9] = su
+        row[10] = sv
+        row[11] = sw
+        if turb_on and k < n_steps:
+            dryden_step(ts, V, Lu, Lv, Lw, dt, noise[k + 1])

@@ -28,6 +28,12 @@ def inertia_from_arms(m_r, a, b):
 
 
 @njit(cache=True)
+def hover_speed(m, g, kT):
+    """Rotor speed that holds the vehicle still: ``4 kT Omega^2 = m g`` (Eqs. 9, 12)."""
+    return math.sqrt(m * g / (4.0 * kT))
+
+
+@njit(cache=True)
 def rotor_positions(a, b):
     """Rotor positions ``s_i`` in B (Eqs. 4-7), rotor 1 front-right, counter-clockwise."""
     s = np.empty((4, 3))
