@@ -121,6 +121,27 @@ def run_meta(result: Result, extra: dict | None = None) -> dict:
     return meta
 
 
+def write_atomic(path: Path, write) -> Path:
+    """Call ``write(tmp)`` on a hidden sibling of ``path``, then rename it into place.
+
+    A reader never sees a half-written file: it sees the old one or the new one.  The
+    hidden name (a dot-file) is also skipped by Parquet dataset readers.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """:func:`write_atomic` for a text file."""
+    return write_atomic(path, lambda p: p.write_text(text))
+
+
 def check_out(out: Path, force: bool = False) -> Path:
     """Refuse an ``--out`` that is a file, or a non-empty directory without ``force``."""
     out = Path(out)

@@ -27,6 +27,7 @@ import numpy as np
 
 from . import metrics as metrics_mod
 from .config import ConfigError, load, set_literal
+from .output import write_atomic
 
 SCENARIOS = ("paper-s1", "paper-s2")
 CONTROLLERS = ("rsmc", "pd")
@@ -861,9 +862,7 @@ def reproduce(out, quick=False, seed=1, jobs=0, force=False, progress=True) -> d
         rows = list(ex.map(one, specs))
     bar.close()
     reused = sum(r.pop("_reused") for r in rows)
-    tmp = out / ".metrics.csv.tmp"
-    write_metrics_csv(rows, tmp)
-    os.replace(tmp, out / "metrics.csv")
+    write_atomic(out / "metrics.csv", lambda tmp: write_metrics_csv(rows, tmp))
     claims = evaluate_claims(rows, seed, 2 if quick else N_SEEDS)
     if (out / "figures").exists():
         shutil.rmtree(out / "figures")

@@ -48,6 +48,7 @@ from . import config as config_mod
 from .config import Config, ConfigError
 from .fingerprint import code_fingerprint
 from .metrics import METRICS_VERSION, NUMERIC_METRICS
+from .output import write_atomic, write_text_atomic
 
 #: Bumped when the layout of ``DIR/results`` or the key derivation changes.
 SWEEP_FORMAT = 1
@@ -477,10 +478,7 @@ def chunk_table(study: Study, chunk: Chunk, cols: dict):
 def _write_atomic(table, path: Path) -> None:
     import pyarrow.parquet as pq
 
-    # a dot-file is ignored by Parquet dataset readers while it is incomplete
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    write_atomic(path, lambda tmp: pq.write_table(table, tmp))
 
 
 # --------------------------------------------------------------------------------------
@@ -539,9 +537,7 @@ def _prepare_dir(out: Path, study: Study, force: bool, chunk: int) -> int:
         "n_runs": study.n_runs,
         "study": study.canonical,
     }
-    tmp = meta.with_name(".study.json.tmp")
-    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True, default=str))
-    os.replace(tmp, meta)
+    write_text_atomic(meta, json.dumps(doc, indent=1, sort_keys=True, default=str))
     return chunk
 
 
@@ -952,9 +948,7 @@ def write_summary(study: Study, out, table) -> Path:
         L.append("")
     L += _worst_section(study, cols)
     path = out / "SUMMARY.md"
-    tmp = path.with_name(".SUMMARY.md.tmp")
-    tmp.write_text("\n".join(L) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, "\n".join(L) + "\n")
     return path
 
 
