@@ -57,7 +57,7 @@ def switch(z: np.ndarray, mode: str = "tanh", boundary: float = 1.0) -> np.ndarr
 
 
 def sliding_law(z, eta, sigma, delta, mode="tanh", boundary=1.0) -> np.ndarray:
-    """Undisturbed sliding dynamics ``-K_eta s(z) - K_sigma z - K_delta s(z)`` (Eqs. 71, 77)."""
+    """Undisturbed sliding dynamics ``-K_eta s(z) - K_sigma z - K_delta s(z)`` (Eqs. 66, 74)."""
     z = np.asarray(z, dtype=float)
     s = switch(z, mode, boundary)
     return -np.asarray(eta) * s - np.asarray(sigma) * z - np.asarray(delta) * s

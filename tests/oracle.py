@@ -465,9 +465,9 @@ class Controller:
         if cfg.controller.thrust == "projected":
             U1 = max(float(f @ R[:, 2]), 0.0)
         wd, wdd = self.desired_rates(t, qd)
-        qe = qmul(qconj(qd), q)  # Eq. (32)
+        qe = qmul(qconj(qd), q)  # Eq. (33)
         p0, p = qe[0], qe[1:]
-        Re = rotmat(qd).T @ R  # Eq. (33)
+        Re = rotmat(qd).T @ R  # Eq. (32)
         we = w - Re.T @ wd  # Eq. (34)
         sg = -1.0 if p0 < 0 else 1.0
         if cfg.controller.kind == "rsmc":
