@@ -114,7 +114,11 @@ def rhs(x, t, Omega2, veh, aero, wind, turbB, dist):
 
 @njit(cache=True, inline="always")
 def _motor_sq(Om0, Omc, h, tau):
-    """Squared rotor speeds ``h`` into a step (exact first-order lag; ideal if tau = 0)."""
+    """Squared rotor speeds ``h`` seconds into a step, from ``Om0`` towards the held ``Omc``.
+
+    Exact solution of ``tau Omega' = Omega_c - Omega`` for a held command; ``tau = 0`` is an
+    ideal motor.
+    """
     if tau > 0.0:
         e = math.exp(-h / tau)
         o0 = Omc[0] + (Om0[0] - Omc[0]) * e
@@ -123,17 +127,6 @@ def _motor_sq(Om0, Omc, h, tau):
         o3 = Omc[3] + (Om0[3] - Omc[3]) * e
         return (o0 * o0, o1 * o1, o2 * o2, o3 * o3)
     return (Omc[0] * Omc[0], Omc[1] * Omc[1], Omc[2] * Omc[2], Omc[3] * Omc[3])
-
-
-@njit(cache=True)
-def motor_speeds_sq(Om0, Omc, h, tau):
-    """Squared rotor speeds ``h`` seconds into a step, for start ``Om0`` and command ``Omc``.
-
-    Exact solution of ``tau Omega' = Omega_c - Omega`` for a held command; ``tau = 0`` is an
-    ideal motor.
-    """
-    o = _motor_sq(Om0, Omc, h, tau)
-    return np.array([o[0], o[1], o[2], o[3]])
 
 
 @njit(cache=True, inline="always")
@@ -186,7 +179,7 @@ def rk4_step(x, t, dt, Om0, Omc, veh, aero, wind, turbB, dist):
 
 @njit(cache=True, inline="always")
 def _motor_advance(Om0, Omc, dt, tau):
-    """Tuple form of :func:`motor_advance`."""
+    """Rotor speeds at the end of a step (the exact first-order lag of :func:`_motor_sq`)."""
     if tau > 0.0:
         e = math.exp(-dt / tau)
         return (
@@ -196,10 +189,3 @@ def _motor_advance(Om0, Omc, dt, tau):
             Omc[3] + (Om0[3] - Omc[3]) * e,
         )
     return (Omc[0], Omc[1], Omc[2], Omc[3])
-
-
-@njit(cache=True)
-def motor_advance(Om0, Omc, dt, tau):
-    """Rotor speeds at the end of a step (exact first-order lag)."""
-    o = _motor_advance(Om0, Omc, dt, tau)
-    return np.array([o[0], o[1], o[2], o[3]])

@@ -90,11 +90,6 @@ def _cross(a, b):
 
 
 @njit(cache=True, inline="always")
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-@njit(cache=True, inline="always")
 def _qdot(q, w):
     """Eq. (18): ``q' = 1/2 q (x) (0, w)`` as a 4-tuple."""
     return (
@@ -193,59 +188,9 @@ def rotmat(q):
 
 
 @njit(cache=True)
-def matvec(A, x):
-    """``A x`` for a 3x3 matrix."""
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
-    return out
-
-
-@njit(cache=True)
-def matTvec(A, x):
-    """``A^T x`` for a 3x3 matrix."""
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2]
-    return out
-
-
-@njit(cache=True)
-def matmul3(A, B):
-    """``A B`` for 3x3 matrices."""
-    C = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-    return C
-
-
-@njit(cache=True)
-def matTmat3(A, B):
-    """``A^T B`` for 3x3 matrices."""
-    C = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            C[i, j] = A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j]
-    return C
-
-
-@njit(cache=True)
 def cross(a, b):
     """Cross product ``a x b`` of 3-vectors."""
     return _a3(_cross(a, b))
-
-
-@njit(cache=True)
-def dot3(a, b):
-    """Dot product of 3-vectors."""
-    return _dot(a, b)
-
-
-@njit(cache=True)
-def norm3(a):
-    """Euclidean norm of a 3-vector."""
-    return math.sqrt(_dot(a, a))
 
 
 @njit(cache=True)
