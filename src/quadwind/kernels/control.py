@@ -227,15 +227,22 @@ def feedforward_rates(f0, f1, f2, psi):
 
 
 @njit(cache=True, inline="always")
-def _feedforward_state_cs(traj, t, m, g):
-    """:func:`_feedforward_state` plus ``(cos psi_d, sin psi_d, i)`` for reuse."""
+def _feedforward_state_cs(traj, t, m, g, with_rates):
+    """:func:`_feedforward_state` plus ``(cos psi_d, sin psi_d, i)`` for reuse.
+
+    ``with_rates = False`` skips the feed-forward attitude and rates (returned as zeros)
+    for callers that do not use them.
+    """
     rd, psi = _desired(traj, t)
-    f0 = (m * rd[2][0], m * rd[2][1], m * (rd[2][2] + g))  # f = m r_d'' - f_g
-    f1 = (m * rd[3][0], m * rd[3][1], m * rd[3][2])
-    f2 = (m * rd[4][0], m * rd[4][1], m * rd[4][2])
     c = math.cos(psi[0])
     s = math.sin(psi[0])
     iq = _yaw_quat(psi[0])
+    if not with_rates:
+        z3 = (0.0, 0.0, 0.0)
+        return rd, psi, (0.0, 0.0, 0.0, 0.0), z3, z3, c, s, iq
+    f0 = (m * rd[2][0], m * rd[2][1], m * (rd[2][2] + g))  # f = m r_d'' - f_g
+    f1 = (m * rd[3][0], m * rd[3][1], m * rd[3][2])
+    f2 = (m * rd[4][0], m * rd[4][1], m * rd[4][2])
     q_ff, wd, wdd = _feedforward_rates_cs(f0, f1, f2, psi, c, s, iq)
     return rd, psi, q_ff, wd, wdd, c, s, iq
 
@@ -243,7 +250,7 @@ def _feedforward_state_cs(traj, t, m, g):
 @njit(cache=True, inline="always")
 def _feedforward_state(traj, t, m, g):
     """Tuple form of :func:`feedforward_state`: ``(rd, psi, q_ff, w_d, w_d')``."""
-    rd, psi, q_ff, wd, wdd, _c, _s, _iq = _feedforward_state_cs(traj, t, m, g)
+    rd, psi, q_ff, wd, wdd, _c, _s, _iq = _feedforward_state_cs(traj, t, m, g, True)
     return rd, psi, q_ff, wd, wdd
 
 
@@ -267,7 +274,9 @@ def _controller(ctrl, veh, traj, x, t, mem, aux):
     m = veh.m
     g = veh.g
     J = veh.J
-    rd, psi, q_ff, wd, wdd, cpsi, spsi, iq = _feedforward_state_cs(traj, t, m, g)
+    # the chain rule for w_d runs only when the feed-forward w_d is what the law uses
+    ff = ctrl.wd_mode == WD_FEEDFORWARD
+    rd, psi, _qff, wd, wdd, cpsi, spsi, iq = _feedforward_state_cs(traj, t, m, g, ff)
     re = (x[0] - rd[0][0], x[1] - rd[0][1], x[2] - rd[0][2])  # Eq. (24)
     ve = (x[3] - rd[1][0], x[4] - rd[1][1], x[5] - rd[1][2])  # Eq. (25)
     q = (x[6], x[7], x[8], x[9])
@@ -331,9 +340,6 @@ def _controller(ctrl, veh, traj, x, t, mem, aux):
             mem[M_WD + i] = wd[i]
         mem[M_N] += 1.0
         mem[M_T] = t
-    elif ctrl.wd_mode != WD_FEEDFORWARD:
-        wd = (0.0, 0.0, 0.0)
-        wdd = (0.0, 0.0, 0.0)
 
     qe = _qconjmul(qd, q)  # Eq. (33)
     p0 = qe[0]
