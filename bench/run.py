@@ -3,8 +3,10 @@
 Usage::
 
     python bench/run.py [--quick] [--repeat K] [--heavy-repeat H] [--no-cold] [--markdown]
+                        [--targets issue-6|issue-15] [--no-models] [--no-peers]
 
-Each target row gives the median over its repetitions, the target, the ratio
+Each target row gives the median over its repetitions, the target (issue 15's by default;
+``--targets issue-6`` compares with quadwind 0.1's), the ratio
 measured / target, the spread (min .. max) and whether the median meets the target.
 Machines are noisy (and this one may be shared), so the load average is printed before
 and after.  Nothing here asserts: a missed target is reported, never raised.
@@ -13,6 +15,8 @@ Rows
 ----
 * one ``paper-s1`` RSMC run (100 s at dt = 1e-3, wind, turbulence, full-rate logging) in a
   warm process, and the closed-loop steps per second it implies;
+* the flight kernel alone for every case of ``bench/compare.py`` (each controller, von
+  Karman, gusts, rotor drag, a six-rotor fault), in steps/s against the kernel target;
 * ``quadwind run paper-s1 --out DIR`` end to end in a fresh interpreter (warm numba cache),
   its peak RSS, and the first-ever run with an empty numba cache (``NUMBA_CACHE_DIR``
   pointed at an empty directory: numba then compiles everything and caches it there,
@@ -53,6 +57,26 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 MB = 1e6
 GIB = 1024**3
+
+#: the targets each row is compared with: issue 6 (quadwind 0.1) and issue 15 (speed close to
+#: the limit); ``--targets`` picks the set, issue 15 by default
+TARGET_SETS = {
+    "issue-6": {
+        "simulate_wall": 0.1,  # s per 100-s paper-s1 run through quadwind.simulate
+        "simulate_sps": 1.0e6,  # RK4 steps/s through quadwind.simulate, full-rate log
+        "kernel_sps": None,  # not a target of issue 6
+        "cli_wall": 3.0,  # s, warm `quadwind run paper-s1 --out D`
+        "batch_1000": 60.0,  # s, 1,000 x 100-s flights on the machine's cores
+    },
+    "issue-15": {
+        "simulate_wall": 1e5 / 1.6e6,
+        "simulate_sps": 1.6e6,
+        "kernel_sps": 2.0e6,
+        "cli_wall": 0.5,
+        "batch_1000": 30.0,
+    },
+}
+TARGETS = dict(TARGET_SETS["issue-15"])
 
 # --------------------------------------------------------------------------------------
 # results
@@ -295,13 +319,21 @@ def bench_single(rep: Report, K: int, quick: bool) -> float:
             "paper-s1 RSMC, 100 s at dt=1e-3, full-rate log: quadwind.simulate wall",
             "s",
             walls,
-            0.1,
+            TARGETS["simulate_wall"],
             "<=",
             f"{n:,} RK4 steps, {len(res):,} logged rows x {len(res.columns)} columns",
         )
     )
     sps = [n / w for w in walls]
-    rep.targets.append(Row("closed-loop steps per second, one core", "steps/s", sps, 1e6, ">="))
+    rep.targets.append(
+        Row(
+            "closed-loop steps per second through quadwind.simulate, one core",
+            "steps/s",
+            sps,
+            TARGETS["simulate_sps"],
+            ">=",
+        )
+    )
 
     # The kernel alone (bundles, noise and log buffer made beforehand): what the
     # wrapper around it costs, and what decimated logging saves.
@@ -311,6 +343,10 @@ def bench_single(rep: Report, K: int, quick: bool) -> float:
     kernel(*args, *sim.turbulence_rng(cfg), buf)
     kw = timed(lambda: kernel(*args, *sim.turbulence_rng(cfg), buf), K)
     rep.info.append(Row("  kernel only (the flight kernel, buffers made beforehand)", "s", kw))
+    row = Row("closed-loop steps per second, kernel only, one core", "steps/s", [n / w for w in kw])
+    if TARGETS["kernel_sps"]:
+        row.target, row.sense = TARGETS["kernel_sps"], ">="
+    rep.targets.append(row)
     cfg100 = quadwind.load("paper-s1", ["simulation.log_every=100"])
     quadwind.simulate(cfg100)
     rep.info.append(
@@ -333,6 +369,31 @@ def bench_single(rep: Report, K: int, quick: bool) -> float:
             Row(f"  quadwind.simulate, {label}", "s", timed(lambda c=c: quadwind.simulate(c), K))
         )
     return statistics.median(sps)
+
+
+def bench_models(rep: Report, K: int) -> None:
+    """Kernel-only steps/s of every case of ``bench/compare.py`` (controllers, wind models,
+    vehicles), against the kernel target: issue 15 asks for them in the same table."""
+    import quadwind
+    from quadwind import sim
+    from quadwind.dispatch import flight_kernel
+
+    spec = importlib.util.spec_from_file_location("qw_compare", REPO / "bench" / "compare.py")
+    cmp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cmp)
+    say("kernel speed of every model case (compiles the combinations not yet cached)")
+    for name, (scen, sets) in cmp.CASES.items():
+        cfg = quadwind.load(scen, sets)
+        a = sim.kernel_args(cfg)
+        buf = np.empty((sim.n_log_rows(cfg), a.lay.ncol))
+        k = flight_kernel(cfg)
+        k(*a, *sim.turbulence_rng(cfg), buf)
+        ws = timed(lambda k=k, a=a, c=cfg, b=buf: k(*a, *sim.turbulence_rng(c), b), K)
+        n = cfg.simulation.n_steps
+        row = Row(f"  kernel only, {name}", "steps/s", [n / w for w in ws])
+        if TARGETS["kernel_sps"]:
+            row.target, row.sense = TARGETS["kernel_sps"], ">="
+        rep.targets.append(row)
 
 
 def bench_duration(rep: Report, K: int, quick: bool) -> None:
@@ -367,7 +428,7 @@ def bench_cli(rep: Report, K: int, quick: bool, tmp: Path) -> None:
             "`quadwind run paper-s1 --out DIR` end to end (warm numba cache)",
             "s",
             walls,
-            3.0,
+            TARGETS["cli_wall"],
             "<=",
             "interpreter start, imports, cached-kernel load, 100-s run, Parquet",
         )
@@ -484,9 +545,10 @@ def bench_batch(rep: Report, K: int, H: int, quick: bool, tmp: Path) -> None:
             f"`quadwind.simulate_batch`: {N_api:,} flights of {T:g} s on {threads} threads",
             "s",
             ws_api,
-            60.0 * scale,
+            TARGETS["batch_1000"] * scale,
             "<=",
-            "target 1,000 x 100 s in 60 s" + (", scaled to this job" if scale != 1 else ""),
+            f"target 1,000 x 100 s in {TARGETS['batch_1000']:g} s"
+            + (", scaled to this job" if scale != 1 else ""),
         )
     )
 
@@ -519,7 +581,7 @@ def bench_batch(rep: Report, K: int, H: int, quick: bool, tmp: Path) -> None:
             f"`quadwind batch paper-s1 --runs {N_cli}` ({T:g}-s flights) end to end",
             "s",
             walls,
-            60.0 * scale,
+            TARGETS["batch_1000"] * scale,
             "<=",
             "includes start-up and writing runs.parquet"
             + (", target scaled to this job" if scale != 1 else ""),
@@ -889,6 +951,17 @@ def main(argv: list | None = None) -> int:
     )
     ap.add_argument("--no-cold", action="store_true", help="skip the empty-cache compile row")
     ap.add_argument("--no-peers", action="store_true", help="skip RotorPy and the oracle")
+    ap.add_argument(
+        "--targets",
+        choices=sorted(TARGET_SETS),
+        default="issue-15",
+        help="which issue's targets the rows are compared with (default issue-15)",
+    )
+    ap.add_argument(
+        "--no-models",
+        action="store_true",
+        help="skip the kernel rows of the other controllers and wind models",
+    )
     ap.add_argument("--markdown", action="store_true", help="print Markdown tables")
     ap.add_argument("--save", metavar="FILE", help="also write the raw results as JSON")
     ap.add_argument("--load", metavar="FILE", help="print saved results; measure nothing")
@@ -898,6 +971,7 @@ def main(argv: list | None = None) -> int:
         saved = json.loads(Path(a.load).read_text())
         print(out(report_from_dict(saved["report"]), saved["info"], saved["cmd"], saved["loads"]))
         return 0
+    TARGETS.update(TARGET_SETS[a.targets])
     K = a.repeat or (3 if a.quick else 5)
     H = max(1, a.heavy_repeat)
     if K < 1:
@@ -910,6 +984,8 @@ def main(argv: list | None = None) -> int:
     try:
         qw_sps = bench_single(rep, K, a.quick)
         bench_duration(rep, K, a.quick)
+        if not a.no_models:
+            bench_models(rep, K)
         bench_cli(rep, K, a.quick, tmp)
         if not (a.quick or a.no_cold):
             bench_cold(rep, H, tmp)

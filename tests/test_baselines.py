@@ -31,6 +31,12 @@ BASELINES = ("se3", "pd-ff", "indi")
 M, G = 135.0, 9.81
 J = (7.35, 18.15, 25.5)
 
+# the hover scenario flown on the circle model with R = 0 and omega0 = 0: the same desired
+# point, heading and (zero) derivatives, exactly; the baselines' circle kernels, which the
+# on-path tests compile anyway, then serve these tests too (a kernel per model combination
+# is most of the suite's time)
+HOVER = ("hover", "trajectory.kind=circle", "trajectory.radius=0", "trajectory.omega=0")
+
 
 def prony(t, e, order=4, h=0.02, t0=0.0, t1=math.inf):
     """Continuous poles of a sampled linear response: ``e_{k+n} = sum a_j e_{k+n-j}`` fitted
@@ -127,7 +133,7 @@ HOVER_POLY_TRUE_RATE = np.polymul([1.0, 2.0, 1.0], [1.0, 12.0, 36.0]).tolist()
 @pytest.mark.parametrize("kind", BASELINES)
 def test_hover_offset_settles_at_the_predicted_poles(kind):
     res = run(
-        "hover",
+        *HOVER,
         f"controller.kind={kind}",
         "simulation.duration=20",
         "initial.position=[1e-3, -1e-3, 5]",
@@ -141,7 +147,7 @@ def test_hover_offset_settles_at_the_predicted_poles(kind):
         assert rel_dist(s, wrong).max() > 0.2  # the fit tells the two loops apart
     # the vertical channel is exactly e'' + Kd e' + Kp e = 0: e = e0 (1 + t) e^-t
     res = run(
-        "hover", f"controller.kind={kind}", "simulation.duration=20", "initial.position=[0, 0, 6]"
+        *HOVER, f"controller.kind={kind}", "simulation.duration=20", "initial.position=[0, 0, 6]"
     )
     t = res.t
     # 1.9e-4 is the hold's delay of dt/2 times the largest e' (0.37 m/s)
@@ -149,7 +155,7 @@ def test_hover_offset_settles_at_the_predicted_poles(kind):
     assert np.abs(res["ex"]).max() == 0.0 and np.abs(res["ey"]).max() == 0.0
     # a 1 m offset on every axis settles: below 1 cm by 8 s and staying there
     res = run(
-        "hover", f"controller.kind={kind}", "simulation.duration=20", "initial.position=[1, 1, 6]"
+        *HOVER, f"controller.kind={kind}", "simulation.duration=20", "initial.position=[1, 1, 6]"
     )
     assert res.status.ok
     assert res["pos_err"][res.t >= 8.0].max() < 0.01
@@ -158,7 +164,7 @@ def test_hover_offset_settles_at_the_predicted_poles(kind):
 
 def test_se3_closed_loop_w_d_is_the_true_rate_of_the_commanded_attitude():
     res = run(
-        "hover",
+        *HOVER,
         "controller.kind=se3",
         "se3.w_d=closed-loop",
         "simulation.duration=20",
@@ -225,7 +231,7 @@ def test_constant_disturbance_steady_error(kind):
     # At equilibrium se3 balances m D with kx e (e = m D / kx = D / wp^2 = 2 m), pd-ff
     # likewise (D / Kp); INDI measures D and cancels it (no integrator).
     sets = ["disturbance.enabled=true", "disturbance.D0=[2, 0, 0]", "simulation.duration=40"]
-    res = run("hover", f"controller.kind={kind}", *sets)
+    res = run(*HOVER, f"controller.kind={kind}", *sets)
     assert res.status.ok
     tail = res.t >= 30.0
     if kind == "indi":
@@ -236,7 +242,7 @@ def test_constant_disturbance_steady_error(kind):
         assert np.abs(res["ey"][tail]).max() < 1e-6 and np.abs(res["ez"][tail]).max() < 1e-6
     # a constant angular-acceleration disturbance too: INDI's inner loop cancels it, the
     # others hold a steady attitude offset that tilts the thrust and moves the vehicle
-    res = run("hover", f"controller.kind={kind}", *sets, "disturbance.T0=[0.5, -0.5, 0.3]")
+    res = run(*HOVER, f"controller.kind={kind}", *sets, "disturbance.T0=[0.5, -0.5, 0.3]")
     assert res.status.ok
     if kind == "indi":
         assert res["pos_err"][tail].max() < 1e-6
@@ -259,7 +265,7 @@ def test_indi_disturbance_estimate_is_the_filtered_disturbance():
     # D_hat = s_f - tau_f / m = LPF(s - tau / m) = LPF(D): the filter is linear and the
     # same on every channel, so the command's history cancels from the estimate
     res = run(
-        "hover",
+        *HOVER,
         "controller.kind=indi",
         "simulation.duration=5",
         "disturbance.enabled=true",
@@ -282,7 +288,7 @@ def test_indi_filter_has_unit_dc_gain_and_its_cut_off():
         H = (b0 + b1 / z + b2 / z**2) / (1 + a1 / z + a2 / z**2)
         assert abs(H) == pytest.approx(1 / math.sqrt(2), rel=1e-9)  # pre-warped
     with pytest.raises(ConfigError, match="indi.filter_hz"):
-        load("hover", "controller.kind=indi", "indi.filter_hz=450")
+        load(*HOVER, "controller.kind=indi", "indi.filter_hz=450")
 
 
 def _sine_amplitude(res, w, t0):
@@ -313,11 +319,11 @@ def test_sine_disturbance_response_is_the_linear_prediction(fc):
         f"disturbance.frequency={f}",
     ]
     measured = _sine_amplitude(
-        run("hover", "controller.kind=indi", f"indi.filter_hz={fc}", *sets), w, 20
+        run(*HOVER, "controller.kind=indi", f"indi.filter_hz={fc}", *sets), w, 20
     )
     assert measured == pytest.approx(amp * abs((1 - Gs * H) / L), rel=2e-3)
     assert abs(measured / (amp * abs((1 - Gs) / L)) - 1) > 0.01  # the filter is visible
-    pdff = _sine_amplitude(run("hover", "controller.kind=pd-ff", *sets), w, 20)
+    pdff = _sine_amplitude(run(*HOVER, "controller.kind=pd-ff", *sets), w, 20)
     assert pdff == pytest.approx(amp * abs(1 / L), rel=2e-3)
 
 
@@ -462,4 +468,4 @@ def test_baseline_flies_paper_s1_from_the_command_line(kind, tmp_path):
 def test_bad_baseline_options_are_config_errors(setting, field):
     kind = field.split(".")[0]
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
-        load("hover", f"controller.kind={kind}", setting)
+        load(*HOVER, f"controller.kind={kind}", setting)
