@@ -18,6 +18,12 @@ from quadwind import sim
 
 E3 = np.array([0.0, 0.0, 1.0])
 
+# The hover scenario flown on the circle model with R = 0 and omega0 = 0: the same desired
+# point, heading and (zero) derivatives, exactly; the controllers' circle kernels, which the
+# on-path tests compile anyway, then serve these tests too (a kernel per model combination
+# is most of the suite's time)
+HOVER = ("hover", "trajectory.kind=circle", "trajectory.radius=0", "trajectory.omega=0")
+
 # A known bounded injected disturbance, inside the RSMC's delta bounds
 # (|D_i| <= 0.2 m/s^2, |T_i| <= 0.5 rad/s^2), with a different phase on every axis.
 DISTURBANCE_SETS = [

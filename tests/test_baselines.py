@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 import pytest
-from ctrl_util import load, run, states
+from ctrl_util import HOVER, load, run, states
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from kern import Models
@@ -30,12 +30,6 @@ from quadwind.models.controllers import indi, se3
 BASELINES = ("se3", "pd-ff", "indi")
 M, G = 135.0, 9.81
 J = (7.35, 18.15, 25.5)
-
-# the hover scenario flown on the circle model with R = 0 and omega0 = 0: the same desired
-# point, heading and (zero) derivatives, exactly; the baselines' circle kernels, which the
-# on-path tests compile anyway, then serve these tests too (a kernel per model combination
-# is most of the suite's time)
-HOVER = ("hover", "trajectory.kind=circle", "trajectory.radius=0", "trajectory.omega=0")
 
 
 def prony(t, e, order=4, h=0.02, t0=0.0, t1=math.inf):

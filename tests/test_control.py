@@ -29,6 +29,7 @@ import pytest
 from ctrl_util import (
     DISTURBANCE_SETS,
     E3,
+    HOVER,
     Probe,
     desired_quaternions,
     k_eff,
@@ -136,7 +137,7 @@ def _oscillation_fit(t, x):
 
 def test_pd_hover_equilibrium_and_its_linear_instability():
     # Started on the hover point, PD holds it exactly (all errors zero)...
-    res = run("hover", "controller.kind=pd", "simulation.duration=20")
+    res = run(*HOVER, "controller.kind=pd", "simulation.duration=20")
     assert res.status.ok
     assert res["pos_err"].max() < 1e-12 and res["att_err"].max() < 1e-6
     # ...but the printed gains make the x-pitch cascade linearly unstable.  Linearised at
@@ -149,7 +150,7 @@ def test_pd_hover_equilibrium_and_its_linear_instability():
     lead = roots[np.argmax(roots.real)]
     assert lead.real > 0
     res = run(
-        "hover", "controller.kind=pd", "simulation.duration=25", "initial.position=[1e-5, 0, 5]"
+        *HOVER, "controller.kind=pd", "simulation.duration=25", "initial.position=[1e-5, 0, 5]"
     )
     assert res.status.ok
     sel = res.t > 10.0

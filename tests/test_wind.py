@@ -551,7 +551,9 @@ def test_wind_cli_writes_table_meta_and_figure(tmp_path):
 
 def test_open_loop_flight_feels_the_scenario_wind(tmp_path):
     out = tmp_path / "run"
-    argv = ["run", "paper-s1", "--set", "controller.kind=none", "--set", "simulation.duration=2"]
+    # open loop: the path does not enter the flight; hover's kernel is the one other tests use
+    argv = ["run", "paper-s1", "--set", "controller.kind=none", "--set", "trajectory.kind=hover"]
+    argv += ["--set", "simulation.duration=2"]
     assert main([*argv, "--out", str(out), "--quiet"]) == 0
     tab = pq.read_table(out / "timeseries.parquet")
     c = {n: tab[n].to_numpy() for n in tab.column_names}
