@@ -221,8 +221,23 @@ def test_cached_across_processes_and_an_edit_is_never_stale(tmp_path):
     assert second["z_d"] == first["z_d"] == 5.25
     # an edit of the plug-in (the same length: only the bytes differ) changes the next run
     plugin.write_text(PATH_V1.replace("HEIGHT = 5.0", "HEIGHT = 7.0").replace("0.5 * t", "0.9 * t"))
-    third = _probe(script, plugin, env)
-    assert third["z_d"] == pytest.approx(7.45) and third["misses"] == 1
+    # two processes start on the edited plug-in at once: one compiles, the other waits for it
+    # (dispatch.compile_guard) and loads its machine code instead of compiling a second copy
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(script), str(plugin)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for _ in range(2)
+    ]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1][-2000:] for o in outs]
+    third, fourth = (json.loads(o[0].strip().splitlines()[-1]) for o in outs)
+    assert third["z_d"] == fourth["z_d"] == pytest.approx(7.45)
+    assert sorted((r["misses"], r["hits"]) for r in (third, fourth)) == [(0, 1), (1, 0)]
 
 
 def test_plugins_run_as_plain_python_with_numba_disabled(user_dir, tmp_path):

@@ -25,6 +25,7 @@ import shutil
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from .fingerprint import cache_root, jitted_fingerprint
@@ -189,6 +190,35 @@ def is_compiled(fn) -> bool:
     cache = getattr(fn, "_cache", None)
     index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
     return bool(index) and os.path.isfile(index)
+
+
+@contextmanager
+def compile_guard(fn):
+    """Hold a lock shared between processes while ``fn`` (a generated kernel) compiles.
+
+    Processes that start on a cache without ``fn`` (the workers of a sweep or of a test run,
+    two shells) would each compile it, side by side, for half a minute.  The first to come
+    takes an exclusive ``flock`` on a file beside the kernel's module and compiles; the
+    others wait, then find the machine code in numba's cache and load it.  Threads of one
+    process wait the same way (each opens the file).  A kernel already compiled or cached
+    takes no lock; where ``fcntl`` is missing (Windows) nothing is locked.
+    """
+    src = getattr(getattr(fn, "py_func", None), "__code__", None)
+    if is_compiled(fn) or src is None:
+        yield
+        return
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on POSIX
+        yield
+        return
+    path = Path(src.co_filename)
+    with open(path.with_name(f".{path.stem}.lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 COMPILING = "compiling flight kernels (one time, about 30 s)"

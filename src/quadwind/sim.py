@@ -21,7 +21,7 @@ import numpy as np
 from . import memory
 from . import metrics as metrics_mod
 from .config import Config, ConfigError
-from .dispatch import announce_if_compiling, flight_kernel
+from .dispatch import announce_if_compiling, compile_guard, flight_kernel
 from .kernels import log as log_mod
 from .kernels.attitude import feedforward_state
 from .kernels.params import Aero, Disturbance, Layout, Sim, Vehicle
@@ -579,8 +579,9 @@ def run_kernel(cfg: Config, seed_seq=None, log: np.ndarray | None = None):
     if log is None:
         log = np.empty((n_log_rows(cfg), args.lay.ncol))
     fn = flight_kernel(cfg)
-    announce_if_compiling(fn)
-    code, nrow, fail_time = fn(*args, rng, nbuf, log)
+    with compile_guard(fn):  # another process compiling it: wait, then load its machine code
+        announce_if_compiling(fn)
+        code, nrow, fail_time = fn(*args, rng, nbuf, log)
     return log[:nrow], status_of(code, fail_time)
 
 
