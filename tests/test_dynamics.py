@@ -278,10 +278,16 @@ def test_rk4_step_matches_oracle_on_random_states(windy):
 # closed loop: simulate() against oracle.fly()
 
 FLIGHTS = {
-    # open loop in sheared, turning wind with drag: the dynamics and wind alone
+    # open loop in sheared, turning wind with drag: the dynamics and wind alone (the path
+    # only enters the logged errors: hover's, whose kernel the open-loop tests share)
     "open-loop-wind": (
         "paper-s1",
-        ["controller.kind=none", "rotors.speeds=[266, 264, 267, 265]", "initial.position=[0,0,5]"],
+        [
+            "controller.kind=none",
+            "trajectory.kind=hover",
+            "rotors.speeds=[266, 264, 267, 265]",
+            "initial.position=[0,0,5]",
+        ],
         1e-9,
     ),
     "rsmc-paper-s1": ("paper-s1", [], 1e-9),
