@@ -62,14 +62,12 @@ GIB = 1024**3
 #: the limit); ``--targets`` picks the set, issue 15 by default
 TARGET_SETS = {
     "issue-6": {
-        "simulate_wall": 0.1,  # s per 100-s paper-s1 run through quadwind.simulate
         "simulate_sps": 1.0e6,  # RK4 steps/s through quadwind.simulate, full-rate log
         "kernel_sps": None,  # not a target of issue 6
         "cli_wall": 3.0,  # s, warm `quadwind run paper-s1 --out D`
         "batch_1000": 60.0,  # s, 1,000 x 100-s flights on the machine's cores
     },
     "issue-15": {
-        "simulate_wall": 1e5 / 1.6e6,
         "simulate_sps": 1.6e6,
         "kernel_sps": 2.0e6,
         "cli_wall": 0.5,
@@ -301,11 +299,30 @@ def say(msg: str) -> None:
 # the measurements
 
 
+def time_kernel(cfg, K: int) -> list:
+    """Wall times of ``K`` calls of ``cfg``'s flight kernel alone (bundles, noise generator
+    and log buffer made beforehand; one warm-up call first)."""
+    from quadwind import sim
+    from quadwind.dispatch import flight_kernel
+
+    args = sim.kernel_args(cfg)
+    buf = np.empty((sim.n_log_rows(cfg), args.lay.ncol))
+    kernel = flight_kernel(cfg)
+    kernel(*args, *sim.turbulence_rng(cfg), buf)
+    return timed(lambda: kernel(*args, *sim.turbulence_rng(cfg), buf), K)
+
+
+def kernel_row(name: str, cfg, walls: list) -> Row:
+    """The kernel's steps/s for ``walls``, against the kernel target if the set has one."""
+    row = Row(name, "steps/s", [cfg.simulation.n_steps / w for w in walls])
+    if TARGETS["kernel_sps"]:
+        row.target, row.sense = TARGETS["kernel_sps"], ">="
+    return row
+
+
 def bench_single(rep: Report, K: int, quick: bool) -> float:
     """One warm-process paper-s1 run; returns quadwind's closed-loop steps/s."""
     import quadwind
-    from quadwind import sim
-    from quadwind.dispatch import flight_kernel
 
     say("single run (warm process)")
     cfg = quadwind.load("paper-s1")
@@ -319,7 +336,7 @@ def bench_single(rep: Report, K: int, quick: bool) -> float:
             "paper-s1 RSMC, 100 s at dt=1e-3, full-rate log: quadwind.simulate wall",
             "s",
             walls,
-            TARGETS["simulate_wall"],
+            n / TARGETS["simulate_sps"],
             "<=",
             f"{n:,} RK4 steps, {len(res):,} logged rows x {len(res.columns)} columns",
         )
@@ -337,16 +354,9 @@ def bench_single(rep: Report, K: int, quick: bool) -> float:
 
     # The kernel alone (bundles, noise and log buffer made beforehand): what the
     # wrapper around it costs, and what decimated logging saves.
-    args = sim.kernel_args(cfg)
-    buf = np.empty((sim.n_log_rows(cfg), args.lay.ncol))
-    kernel = flight_kernel(cfg)
-    kernel(*args, *sim.turbulence_rng(cfg), buf)
-    kw = timed(lambda: kernel(*args, *sim.turbulence_rng(cfg), buf), K)
+    kw = time_kernel(cfg, K)
     rep.info.append(Row("  kernel only (the flight kernel, buffers made beforehand)", "s", kw))
-    row = Row("closed-loop steps per second, kernel only, one core", "steps/s", [n / w for w in kw])
-    if TARGETS["kernel_sps"]:
-        row.target, row.sense = TARGETS["kernel_sps"], ">="
-    rep.targets.append(row)
+    rep.targets.append(kernel_row("closed-loop steps per second, kernel only, one core", cfg, kw))
     cfg100 = quadwind.load("paper-s1", ["simulation.log_every=100"])
     quadwind.simulate(cfg100)
     rep.info.append(
@@ -373,27 +383,20 @@ def bench_single(rep: Report, K: int, quick: bool) -> float:
 
 def bench_models(rep: Report, K: int) -> None:
     """Kernel-only steps/s of every case of ``bench/compare.py`` (controllers, wind models,
-    vehicles), against the kernel target: issue 15 asks for them in the same table."""
+    vehicles), against the kernel target: issue 15 asks for them in the same table.  A case
+    that is paper-s1 as it stands is :func:`bench_single`'s kernel row, not timed again."""
     import quadwind
     from quadwind import sim
-    from quadwind.dispatch import flight_kernel
 
     spec = importlib.util.spec_from_file_location("qw_compare", REPO / "bench" / "compare.py")
     cmp = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(cmp)
     say("kernel speed of every model case (compiles the combinations not yet cached)")
+    single = sim.config_hash(quadwind.load("paper-s1"))
     for name, (scen, sets) in cmp.CASES.items():
         cfg = quadwind.load(scen, sets)
-        a = sim.kernel_args(cfg)
-        buf = np.empty((sim.n_log_rows(cfg), a.lay.ncol))
-        k = flight_kernel(cfg)
-        k(*a, *sim.turbulence_rng(cfg), buf)
-        ws = timed(lambda k=k, a=a, c=cfg, b=buf: k(*a, *sim.turbulence_rng(c), b), K)
-        n = cfg.simulation.n_steps
-        row = Row(f"  kernel only, {name}", "steps/s", [n / w for w in ws])
-        if TARGETS["kernel_sps"]:
-            row.target, row.sense = TARGETS["kernel_sps"], ">="
-        rep.targets.append(row)
+        if sim.config_hash(cfg) != single:
+            rep.targets.append(kernel_row(f"  kernel only, {name}", cfg, time_kernel(cfg, K)))
 
 
 def bench_duration(rep: Report, K: int, quick: bool) -> None:
