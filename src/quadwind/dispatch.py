@@ -1,13 +1,14 @@
 """One compiled, cached flight kernel per model combination.
 
-The flight loop (:func:`quadwind.kernels.loop.fly`) takes the models' jitted functions as
-arguments.  A jitted function passed as an argument from Python would be recompiled in
-every new process, and a cached generic loop would mix plug-in types into one shared cache
-index (which a process without that plug-in cannot even read).  So each combination of
-models gets a small generated module, written once under :func:`quadwind.fingerprint.
-cache_root`, that imports the models' functions by name and defines one ``@njit(cache=True)``
-function calling the loop with them.  numba caches that function next to the generated file,
-so the combination compiles once and every later process loads it.
+The flight loop is generic over the models' jitted functions
+(:func:`quadwind.kernels.loop.bind` binds them).  A jitted function passed as an argument from
+Python would be recompiled in every new process, and a cached generic loop would mix plug-in
+types into one shared cache index (which a process without that plug-in cannot even read).
+So each combination of models gets a small generated module, written once under
+:func:`quadwind.fingerprint.cache_root`, that imports the models' functions by name, binds
+the loop to them and defines one ``@njit(cache=True)`` function calling it.  numba caches
+that function next to the generated file, so the combination compiles once and every later
+process loads it.
 
 The generated file's name carries a hash of everything its machine code depends on: the
 package's jitted sources, numba's and Python's versions, the models' modules and function
@@ -45,24 +46,27 @@ _ROLES = {
 }
 
 _FLIGHT = """
+fly = bind(
+    c_step, t_desired, w_time, w_height, w_diag, q_init, q_prepare, q_output, q_advance, q_diag
+)
+
+
 @njit(cache=True, nogil=True)
 def run_flight(veh, cveh, aero, dist, sim, lay, cp, mem0, tp, wp, qp, x0, Om0, gusts, faults,
                rng, nbuf, log):
     return fly(
-        c_step, t_desired, w_time, w_height, w_diag,
-        q_init, q_prepare, q_output, q_advance, q_diag,
         veh, cveh, aero, dist, sim, lay, cp, mem0, tp, wp, qp, x0, Om0, gusts, faults,
         rng, nbuf, log,
     )
 """
 
 _SAMPLER = """
+sample = bind(w_time, w_height, w_diag, q_init, q_prepare, q_output, q_advance, q_diag)
+
+
 @njit(cache=True, nogil=True)
 def sample_wind(wp, qp, gusts, z, dt, n_steps, rng, nbuf, out):
-    return sample(
-        w_time, w_height, w_diag, q_init, q_prepare, q_output, q_advance, q_diag,
-        wp, qp, gusts, z, dt, n_steps, rng, nbuf, out,
-    )
+    return sample(wp, qp, gusts, z, dt, n_steps, rng, nbuf, out)
 """
 
 
@@ -152,9 +156,9 @@ def _import_module(kind: str, key: str, specs: dict):
         *(f"# {fam}: {spec.name} ({spec.source.get('module')})" for fam, spec in specs.items()),
         "from numba import njit",
         "",
-        "from quadwind.kernels.loop import fly"
+        "from quadwind.kernels.loop import bind"
         if kind == "flight"
-        else "from quadwind.kernels.sampler import sample",
+        else "from quadwind.kernels.sampler import bind",
         *_imports(specs),
         "",
     ]

@@ -11,12 +11,12 @@ One step ``k`` (time ``t_k = k dt``):
 5. advance ``x`` by RK4 (Eqs. 16-21), the motors by their exact lag, the turbulence by its
    model's transition.
 
-The models are arguments: each is a jitted function of its family's contract (see
-:mod:`quadwind.models`).  This function is therefore **not** cached on its own: numba
-keys a cached function's machine code on the types of its arguments, and a plug-in's
-parameter type would enter (and break, in a process without that plug-in) a shared index.
-Each model combination gets its own small generated module whose one function calls this
-one and is cached (:mod:`quadwind.dispatch`); the package's own pieces it calls (right-hand
+The models are bound by :func:`bind`, which returns the loop for one combination.  That
+loop is **not** cached on its own: numba keys a cached function's machine code on the types
+of its arguments, and a plug-in's parameter type would enter (and break, in a process
+without that plug-in) a shared index.  Each model combination gets its own small generated
+module that binds its models and whose one function calls the bound loop and is cached
+(:mod:`quadwind.dispatch`); the package's own pieces it calls (right-hand
 side, row writer, attitude numerics) are cached separately and loaded, not recompiled, when
 a new combination is compiled.
 """
@@ -96,8 +96,7 @@ def _apply_faults(faults, k, eta, stuck, Om, Omc, impaired):
     return apply_faults
 
 
-@njit(nogil=True, inline="always")
-def fly(
+def bind(
     ctrl_step,
     traj_desired,
     wind_time,
@@ -108,197 +107,217 @@ def fly(
     turb_output,
     turb_advance,
     turb_diag,
-    veh,
-    cveh,
-    aero,
-    dist,
-    sim,
-    lay,
-    cp,
-    mem0,
-    tp,
-    wp,
-    qp,
-    x0,
-    Om0,
-    gusts,
-    faults,
-    rng,
-    nbuf,
-    log,
 ):
-    """Fly one run; write rows into ``log``; return ``(status, n_rows, fail_time)``.
+    """``fly`` with the models of one combination bound: the flight loop's function.
 
-    ``veh`` is the plant, ``cveh`` the controller's model of it; ``cp``, ``tp``, ``wp``,
-    ``qp`` are the parameter bundles of the controller, path, mean wind and turbulence,
-    ``mem0`` the controller's initial memory.  ``gusts`` has a row per discrete gust
-    (:func:`quadwind.kernels.wind.gust_velocity`), ``faults`` a row per motor fault
-    ``(rotor, first step, kind, effectiveness)``, kind 0 a loss of effectiveness (thrust and
-    drag torque scaled), 1 a rotor stuck at its speed; either may have no rows or be ``None``
-    (none: that signature compiles without the event code, see :func:`has_rows`).  ``rng`` (a
-    ``numpy.random.Generator``) draws the turbulence model's standard normals, one row of
-    ``nbuf``'s width per step: the initial state's first, then step ``k``'s before its
-    transition, the order in which ``rng.standard_normal((n_steps + 1, dim))`` would fill an
-    array, so the numbers are those of :func:`quadwind.sim.turbulence_noise`.  ``log`` must have
-    at least ``n_steps // log_every + 1`` rows of ``lay.ncol``.  On divergence the rows up
-    to the last finite state are kept and ``fail_time`` is the time at which a guard fired.
+    The models are jitted functions of their families' contracts (see
+    :mod:`quadwind.models`); the returned ``fly`` calls them as closure constants, so numba
+    compiles their calls directly.  It is a function of its own, not inlined into the
+    generated kernel that calls it (:mod:`quadwind.dispatch`): numba inlines at the level of
+    its IR by deep-copying the callee block by block, and for this ~200-block loop that copy
+    was a third of a new combination's compile (36 s -> 23 s for paper-s1, numba 0.68; see
+    docs/performance.md "Compile time").  It is not cached on its own either: it is compiled
+    and linked into the generated kernel, whose cache holds its machine code.
     """
-    dt = sim.dt
-    n = sim.n_steps
-    # the loop indexes without bounds checks: refuse buffers that are too small
-    if log.shape[0] < n // sim.log_every + 1 or log.shape[1] < lay.ncol:
-        raise ValueError("run_flight: log buffer too small for n_steps // log_every + 1 rows")
-    # the rotor count from the vehicle's tuples: a compile-time constant, so every loop over the
-    # rotors unrolls (the arrays' runtime length left them as loops)
-    nrot = len(veh.spin)
-    if Om0.shape[0] != nrot:
-        raise ValueError("run_flight: Om0 must have one speed per rotor of veh")
-    x = x0.copy()
-    xn = np.empty(NX)
-    kbuf = np.empty((5, NX))  # RK4 stages k1..k4 and the stage state
-    obuf = np.empty((3, nrot))  # squared rotor speeds at the step's start, middle, end
-    k1, k2, k3, k4, xs = kbuf[0], kbuf[1], kbuf[2], kbuf[3], kbuf[4]
-    O1, Oh, O2 = obuf[0], obuf[1], obuf[2]
-    Om = Om0.copy()
-    Omc = Om0.copy()
-    turb_on = qp.on
-    ndim = nbuf.shape[1]
-    if turb_on:
-        for j in range(ndim):
-            nbuf[0, j] = rng.standard_normal()
-    ts = turb_init(qp, nbuf)
-    ideal = veh.tau_motor <= 0.0
-    maxw = veh.max_rotor_speed
-    aero_on = aero.scale != 0.0 or bool(aero.rotor_drag)  # else the stage winds need not be exact
-    h2 = 0.5 * dt
-    has_gusts = has_rows(gusts)  # both constants when there are none (None)
-    has_faults = has_rows(faults)
-    eta = np.ones(nrot)  # each rotor's effectiveness (1 = healthy)
-    stuck = np.full(nrot, -1.0)  # the speed a stuck rotor holds (-1: not stuck)
-    impaired = False
 
-    # what the sensors report at t = 0: the accelerations of the initial state
-    tw0 = wind_time(wp, 0.0)
-    vw = wind_height(wp, tw0, x[2])
-    tc = turb_prepare(qp, 0.0, x, vw)
-    g0 = (0.0, 0.0, 0.0)
-    turbB = turb_output(qp, ts, tc) if turb_on else (0.0, 0.0, 0.0)
-    motor_sq_into(Om, Om, 0.0, 0.0, O1, nrot)
-    rhs_into(x, 0.0, O1, veh, aero, vw, turbB, dist, k1)
-    acc = ((k1[3], k1[4], k1[5]), (k1[10], k1[11], k1[12]))
+    @njit(nogil=True)
+    def fly(
+        veh,
+        cveh,
+        aero,
+        dist,
+        sim,
+        lay,
+        cp,
+        mem0,
+        tp,
+        wp,
+        qp,
+        x0,
+        Om0,
+        gusts,
+        faults,
+        rng,
+        nbuf,
+        log,
+    ):
+        """Fly one run; write rows into ``log``; return ``(status, n_rows, fail_time)``.
 
-    rd, psi = traj_desired(tp, 0.0)
-    U1, u2, qd, mem, cdiag = ctrl_step(cp, cveh, 0.0, x, Om, acc, rd, psi, mem0, Omc)
-    if len(cdiag) != lay.n_ctrl:
-        raise ValueError("run_flight: the controller's diagnostics differ from its columns")
-
-    nrow = 0
-    status = STATUS_OK
-    fail_time = math.nan
-    pe_max2 = sim.max_pos_error * sim.max_pos_error
-    rate_max2 = sim.max_rate * sim.max_rate
-    for k in range(n + 1):
-        t = k * dt
-        if k > 0:
-            rd, psi = traj_desired(tp, t)
-            if k % sim.hold == 0:
-                U1, u2, qd, mem, cdiag = ctrl_step(cp, cveh, t, x, Om, acc, rd, psi, mem, Omc)
-        for i in range(nrot):  # the motors cannot exceed their limit, whatever is asked
-            if Omc[i] > maxw:
-                Omc[i] = maxw
-        if has_faults:
-            impaired = apply_faults(faults, k, eta, stuck, Om, Omc, impaired)
-        if ideal:
-            for i in range(nrot):
-                Om[i] = Omc[i]
-        # mean wind at x_k: shared by turbulence, log row and RK4 stage 1
-        tw0 = wind_time(wp, t)
-        vm = wind_height(wp, tw0, x[2])
-        if turb_on:
-            tc = turb_prepare(qp, t, x, vm)
-            turbB = turb_output(qp, ts, tc)
-        if has_gusts:  # the gusts add to the mean wind the vehicle meets, not to its turbulence
-            g0 = gust_wind(gusts, t)
-            vw = (vm[0] + g0[0], vm[1] + g0[1], vm[2] + g0[2])
-        else:
-            vw = vm
-        # RK4 stage 1 (Eqs. 16-21) is at x_k: evaluated before the log row, which takes the
-        # rotation, relative wind and aerodynamic wrench from it (wasted only on the step a
-        # guard fires, and on the last)
-        tau = veh.tau_motor
-        motor_sq_into(Om, Omc, 0.0, tau, O1, nrot)
-        if has_faults and impaired:  # a rotor that lost effectiveness: that share of thrust
-            for i in range(nrot):
-                O1[i] *= eta[i]
-        aw = rhs_into(x, t, O1, veh, aero, vw, turbB, dist, k1)
-        if k % sim.log_every == 0:
-            row = log[nrow]
-            write_core(row, t, x, Om, Omc, qd, U1, u2, rd, psi[0], veh, aero, turbB, dist, vw, aw)
-            write_block(row, lay.ctrl, cdiag)
-            write_block(row, lay.wind, wind_diag(wp, t, vm))
-            write_block(row, lay.turb, turb_diag(qp, ts, tc))
-            if has_gusts:
-                for i in range(3):
-                    row[lay.gust + i] = g0[i]
-            if has_faults:
-                for i in range(nrot):
-                    row[lay.fault + i] = eta[i]
-            nrow += 1
-        # guards on the state at t_k (after logging it, so the data up to it is kept)
-        d0 = x[0] - rd[0][0]
-        d1 = x[1] - rd[0][1]
-        d2 = x[2] - rd[0][2]
-        if d0 * d0 + d1 * d1 + d2 * d2 > pe_max2:
-            status = STATUS_POSITION
-            fail_time = t
-            break
-        if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > rate_max2:
-            status = STATUS_RATE
-            fail_time = t
-            break
-        if k == n:
-            break
-        # the rest of RK4; the two mid-step stages share the wind's time part.  Written
-        # out here, not in a helper: passing the work arrays through one cost 15 % (measured)
-        motor_sq_into(Om, Omc, h2, tau, Oh, nrot)
-        motor_sq_into(Om, Omc, dt, tau, O2, nrot)
-        if has_faults and impaired:  # and of torque
-            for i in range(nrot):
-                Oh[i] *= eta[i]
-                O2[i] *= eta[i]
-        stage_into(x, h2, k1, xs)
-        twh = wind_time(wp, t + h2) if aero_on else tw0
-        if has_gusts:
-            gh = gust_wind(gusts, t + h2)
-            g1 = gust_wind(gusts, t + dt)
-        else:
-            gh = g1 = (0.0, 0.0, 0.0)
-        vs = wind_height(wp, twh, xs[2])
-        if has_gusts:
-            vs = (vs[0] + gh[0], vs[1] + gh[1], vs[2] + gh[2])
-        rhs_into(xs, t + h2, Oh, veh, aero, vs, turbB, dist, k2)
-        stage_into(x, h2, k2, xs)
-        vs = wind_height(wp, twh, xs[2])
-        if has_gusts:
-            vs = (vs[0] + gh[0], vs[1] + gh[1], vs[2] + gh[2])
-        rhs_into(xs, t + h2, Oh, veh, aero, vs, turbB, dist, k3)
-        stage_into(x, dt, k3, xs)
-        tw1 = wind_time(wp, t + dt) if aero_on else tw0
-        vs = wind_height(wp, tw1, xs[2])
-        if has_gusts:
-            vs = (vs[0] + g1[0], vs[1] + g1[1], vs[2] + g1[2])
-        rhs_into(xs, t + dt, O2, veh, aero, vs, turbB, dist, k4)
-        if not rk4_finish(x, dt, k1, k2, k3, k4, xn):
-            status = STATUS_NONFINITE
-            fail_time = t + dt
-            break
-        # the sensors at t_{k+1}: the accelerations of RK4's last stage
-        acc = ((k4[3], k4[4], k4[5]), (k4[10], k4[11], k4[12]))
-        if not ideal:
-            motor_advance(Om, Omc, dt, tau, nrot)
-        x, xn = xn, x
+        ``veh`` is the plant, ``cveh`` the controller's model of it; ``cp``, ``tp``, ``wp``,
+        ``qp`` are the parameter bundles of the controller, path, mean wind and turbulence,
+        ``mem0`` the controller's initial memory.  ``gusts`` has a row per discrete gust
+        (:func:`quadwind.kernels.wind.gust_velocity`), ``faults`` a row per motor fault
+        ``(rotor, first step, kind, effectiveness)``, kind 0 a loss of effectiveness (thrust and
+        drag torque scaled), 1 a rotor stuck at its speed; either may have no rows or be ``None``
+        (none: that signature compiles without the event code, see :func:`has_rows`).  ``rng`` (a
+        ``numpy.random.Generator``) draws the turbulence model's standard normals, one row of
+        ``nbuf``'s width per step: the initial state's first, then step ``k``'s before its
+        transition, the order in which ``rng.standard_normal((n_steps + 1, dim))`` would fill an
+        array, so the numbers are those of :func:`quadwind.sim.turbulence_noise`.  ``log`` must have
+        at least ``n_steps // log_every + 1`` rows of ``lay.ncol``.  On divergence the rows up
+        to the last finite state are kept and ``fail_time`` is the time at which a guard fired.
+        """
+        dt = sim.dt
+        n = sim.n_steps
+        # the loop indexes without bounds checks: refuse buffers that are too small
+        if log.shape[0] < n // sim.log_every + 1 or log.shape[1] < lay.ncol:
+            raise ValueError("run_flight: log buffer too small for n_steps // log_every + 1 rows")
+        # the rotor count from the vehicle's tuples: a compile-time constant, so every loop over the
+        # rotors unrolls (the arrays' runtime length left them as loops)
+        nrot = len(veh.spin)
+        if Om0.shape[0] != nrot:
+            raise ValueError("run_flight: Om0 must have one speed per rotor of veh")
+        x = x0.copy()
+        xn = np.empty(NX)
+        kbuf = np.empty((5, NX))  # RK4 stages k1..k4 and the stage state
+        obuf = np.empty((3, nrot))  # squared rotor speeds at the step's start, middle, end
+        k1, k2, k3, k4, xs = kbuf[0], kbuf[1], kbuf[2], kbuf[3], kbuf[4]
+        O1, Oh, O2 = obuf[0], obuf[1], obuf[2]
+        Om = Om0.copy()
+        Omc = Om0.copy()
+        turb_on = qp.on
+        ndim = nbuf.shape[1]
         if turb_on:
             for j in range(ndim):
                 nbuf[0, j] = rng.standard_normal()
-            ts = turb_advance(qp, ts, tc, dt, nbuf, 0)
-    return status, nrow, fail_time
+        ts = turb_init(qp, nbuf)
+        ideal = veh.tau_motor <= 0.0
+        maxw = veh.max_rotor_speed
+        # else the stage winds need not be exact
+        aero_on = aero.scale != 0.0 or bool(aero.rotor_drag)
+        h2 = 0.5 * dt
+        has_gusts = has_rows(gusts)  # both constants when there are none (None)
+        has_faults = has_rows(faults)
+        eta = np.ones(nrot)  # each rotor's effectiveness (1 = healthy)
+        stuck = np.full(nrot, -1.0)  # the speed a stuck rotor holds (-1: not stuck)
+        impaired = False
+
+        # what the sensors report at t = 0: the accelerations of the initial state
+        tw0 = wind_time(wp, 0.0)
+        vw = wind_height(wp, tw0, x[2])
+        tc = turb_prepare(qp, 0.0, x, vw)
+        g0 = (0.0, 0.0, 0.0)
+        turbB = turb_output(qp, ts, tc) if turb_on else (0.0, 0.0, 0.0)
+        motor_sq_into(Om, Om, 0.0, 0.0, O1, nrot)
+        rhs_into(x, 0.0, O1, veh, aero, vw, turbB, dist, k1)
+        acc = ((k1[3], k1[4], k1[5]), (k1[10], k1[11], k1[12]))
+
+        rd, psi = traj_desired(tp, 0.0)
+        U1, u2, qd, mem, cdiag = ctrl_step(cp, cveh, 0.0, x, Om, acc, rd, psi, mem0, Omc)
+        if len(cdiag) != lay.n_ctrl:
+            raise ValueError("run_flight: the controller's diagnostics differ from its columns")
+
+        nrow = 0
+        status = STATUS_OK
+        fail_time = math.nan
+        pe_max2 = sim.max_pos_error * sim.max_pos_error
+        rate_max2 = sim.max_rate * sim.max_rate
+        for k in range(n + 1):
+            t = k * dt
+            if k > 0:
+                rd, psi = traj_desired(tp, t)
+                if k % sim.hold == 0:
+                    U1, u2, qd, mem, cdiag = ctrl_step(cp, cveh, t, x, Om, acc, rd, psi, mem, Omc)
+            for i in range(nrot):  # the motors cannot exceed their limit, whatever is asked
+                if Omc[i] > maxw:
+                    Omc[i] = maxw
+            if has_faults:
+                impaired = apply_faults(faults, k, eta, stuck, Om, Omc, impaired)
+            if ideal:
+                for i in range(nrot):
+                    Om[i] = Omc[i]
+            # mean wind at x_k: shared by turbulence, log row and RK4 stage 1
+            tw0 = wind_time(wp, t)
+            vm = wind_height(wp, tw0, x[2])
+            if turb_on:
+                tc = turb_prepare(qp, t, x, vm)
+                turbB = turb_output(qp, ts, tc)
+            if has_gusts:  # the gusts add to the mean wind the vehicle meets, not to its turbulence
+                g0 = gust_wind(gusts, t)
+                vw = (vm[0] + g0[0], vm[1] + g0[1], vm[2] + g0[2])
+            else:
+                vw = vm
+            # RK4 stage 1 (Eqs. 16-21) is at x_k: evaluated before the log row, which takes the
+            # rotation, relative wind and aerodynamic wrench from it (wasted only on the step a
+            # guard fires, and on the last)
+            tau = veh.tau_motor
+            motor_sq_into(Om, Omc, 0.0, tau, O1, nrot)
+            if has_faults and impaired:  # a rotor that lost effectiveness: that share of thrust
+                for i in range(nrot):
+                    O1[i] *= eta[i]
+            aw = rhs_into(x, t, O1, veh, aero, vw, turbB, dist, k1)
+            if k % sim.log_every == 0:
+                row = log[nrow]
+                write_core(
+                    row, t, x, Om, Omc, qd, U1, u2, rd, psi[0], veh, aero, turbB, dist, vw, aw
+                )
+                write_block(row, lay.ctrl, cdiag)
+                write_block(row, lay.wind, wind_diag(wp, t, vm))
+                write_block(row, lay.turb, turb_diag(qp, ts, tc))
+                if has_gusts:
+                    for i in range(3):
+                        row[lay.gust + i] = g0[i]
+                if has_faults:
+                    for i in range(nrot):
+                        row[lay.fault + i] = eta[i]
+                nrow += 1
+            # guards on the state at t_k (after logging it, so the data up to it is kept)
+            d0 = x[0] - rd[0][0]
+            d1 = x[1] - rd[0][1]
+            d2 = x[2] - rd[0][2]
+            if d0 * d0 + d1 * d1 + d2 * d2 > pe_max2:
+                status = STATUS_POSITION
+                fail_time = t
+                break
+            if x[10] * x[10] + x[11] * x[11] + x[12] * x[12] > rate_max2:
+                status = STATUS_RATE
+                fail_time = t
+                break
+            if k == n:
+                break
+            # the rest of RK4; the two mid-step stages share the wind's time part.  Written
+            # out here, not in a helper: passing the work arrays through one cost 15 % (measured)
+            motor_sq_into(Om, Omc, h2, tau, Oh, nrot)
+            motor_sq_into(Om, Omc, dt, tau, O2, nrot)
+            if has_faults and impaired:  # and of torque
+                for i in range(nrot):
+                    Oh[i] *= eta[i]
+                    O2[i] *= eta[i]
+            stage_into(x, h2, k1, xs)
+            twh = wind_time(wp, t + h2) if aero_on else tw0
+            if has_gusts:
+                gh = gust_wind(gusts, t + h2)
+                g1 = gust_wind(gusts, t + dt)
+            else:
+                gh = g1 = (0.0, 0.0, 0.0)
+            vs = wind_height(wp, twh, xs[2])
+            if has_gusts:
+                vs = (vs[0] + gh[0], vs[1] + gh[1], vs[2] + gh[2])
+            rhs_into(xs, t + h2, Oh, veh, aero, vs, turbB, dist, k2)
+            stage_into(x, h2, k2, xs)
+            vs = wind_height(wp, twh, xs[2])
+            if has_gusts:
+                vs = (vs[0] + gh[0], vs[1] + gh[1], vs[2] + gh[2])
+            rhs_into(xs, t + h2, Oh, veh, aero, vs, turbB, dist, k3)
+            stage_into(x, dt, k3, xs)
+            tw1 = wind_time(wp, t + dt) if aero_on else tw0
+            vs = wind_height(wp, tw1, xs[2])
+            if has_gusts:
+                vs = (vs[0] + g1[0], vs[1] + g1[1], vs[2] + g1[2])
+            rhs_into(xs, t + dt, O2, veh, aero, vs, turbB, dist, k4)
+            if not rk4_finish(x, dt, k1, k2, k3, k4, xn):
+                status = STATUS_NONFINITE
+                fail_time = t + dt
+                break
+            # the sensors at t_{k+1}: the accelerations of RK4's last stage
+            acc = ((k4[3], k4[4], k4[5]), (k4[10], k4[11], k4[12]))
+            if not ideal:
+                motor_advance(Om, Omc, dt, tau, nrot)
+            x, xn = xn, x
+            if turb_on:
+                for j in range(ndim):
+                    nbuf[0, j] = rng.standard_normal()
+                ts = turb_advance(qp, ts, tc, dt, nbuf, 0)
+        return status, nrow, fail_time
+
+    return fly
