@@ -94,6 +94,20 @@ def test_a_constant_replay_flies_bit_for_bit_like_the_power_law(tmp_path, fmt):
     assert np.abs(a["rel_u"]).max() > 1.0  # the wind really acts
 
 
+def test_csv_and_parquet_replays_share_one_kernel_signature(tmp_path):
+    # numba compiles a kernel per argument type, and a read-only array (Arrow's zero-copy
+    # view) is a type of its own: a Parquet replay once compiled beside a CSV one
+    import numba
+
+    from quadwind import sim
+
+    c = _write_csv(tmp_path / "w.csv", [(0, 5, 0, 0), (100, 5, 0, 0)])
+    p = tmp_path / "w.parquet"
+    pq.write_table(pa.table({"t": [0.0, 100.0], "u": [5.0] * 2, "v": [0.0] * 2, "w": [0.0] * 2}), p)
+    wp = [sim.kernel_args(quadwind.load("paper-s1", [f"wind.replay={f}"])).wp for f in (c, p)]
+    assert numba.typeof(wp[0]) == numba.typeof(wp[1])
+
+
 def test_replay_interpolates_and_follows_its_after_end_mode(tmp_path):
     f = _write_csv(
         tmp_path / "w.csv", [(0, 0, 1, 0), (2, 4, 1, 0), (4, 0, 1, 2)], units="s,m/s,m/s,m/s"

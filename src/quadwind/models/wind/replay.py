@@ -89,7 +89,9 @@ def _rows_parquet(path: Path):
         unit = (field.metadata or {}).get(b"unit", b"").decode()
         if field.name in UNITS and unit and unit != UNITS[field.name]:
             _fail(path, f"column {field.name!r} is in {unit!r}; it must be in {UNITS[field.name]}")
-        cols[field.name] = np.asarray(table[field.name].to_numpy(zero_copy_only=False), float)
+        # a copy: Arrow's zero-copy view is read-only, and numba types a read-only array
+        # apart, so a Parquet replay compiled a kernel of its own beside a CSV one
+        cols[field.name] = np.array(table[field.name].to_numpy(zero_copy_only=False), float)
     return cols, 1
 
 
