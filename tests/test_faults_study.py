@@ -37,10 +37,13 @@ def test_a_fault_axis_value_must_be_a_list_of_tables(tmp_path):
         sweep.load_study(str(src))
 
 
+# the paper's quadrotor and RSMC in Scenario 1: the same machinery as the shipped study's
+# hexarotor, on kernels the rest of the suite compiles anyway (a hexarotor with INDI, with
+# and without faults, cost the suite two kernels of its own: a minute from an empty cache)
 SMALL = """
 [study]
 name = "faults-small"
-base = "motor-failure"
+base = "paper-s1"
 seeds = 1
 seed = 1
 tolerance = 2.0
@@ -48,7 +51,6 @@ success_metric = "max_pos_after20"
 metrics = ["diverged_at", "max_pos_after20", "final_pos_err", "peak_rotor"]
 
 [study.set]
-"controller.kind" = "indi"
 "simulation.duration" = 40.0
 
 [grid]
@@ -58,7 +60,7 @@ faults = [[], [{rotor = 1, time = 30.0, kind = "loss", effectiveness = 0.0}]]
 
 def test_a_fault_axis_sweep_replays_exactly(tmp_path):
     """The shipped study's machinery on two points (its full quick form flies 36 runs):
-    the hexarotor with INDI, without and with a total loss of rotor 1."""
+    the paper's quadrotor with the RSMC, without and with a total loss of rotor 1."""
     src = tmp_path / "small.toml"
     src.write_text(SMALL)
     res = sweep.run_sweep(str(src), tmp_path / "out", workers=1, progress=False, log=lambda s: 0)
@@ -75,7 +77,9 @@ def test_a_fault_axis_sweep_replays_exactly(tmp_path):
     for k in ("max_pos_after20", "final_pos_err", "peak_rotor"):
         a, b = float(row[k]), float(m[k])
         assert (math.isnan(a) and math.isnan(b)) or a == b, k
-    # the fault changes the flight: the no-fault twin stays on the path
-    assert cols["max_pos_after20"][j] < 1.0 < cols["max_pos_after20"][i]
+    # the fault changes the flight: the twin without it stays within metres of the path
+    # (S1's wind; 5.2 m here), the quadrotor that loses rotor 1 at 30 s is lost (365 m)
+    assert cols["max_pos_after20"][j] < 10.0
+    assert cols["max_pos_after20"][i] > 10.0 * cols["max_pos_after20"][j]
     assert "## Per grid point" in (tmp_path / "out" / "SUMMARY.md").read_text()
     assert np.all(np.isfinite(cols["peak_rotor"]))
