@@ -20,11 +20,6 @@ from quadwind.cli import main
 from quadwind.config import ConfigError
 from quadwind.output import atomic_dir, check_out, write_atomic, write_run
 
-# in the worker of the session's quick reproduction: this file's own quick reproductions fly
-# the same kernels, and in the other worker they waited (an empty cache) for that one to
-# compile them, 50 s of a worker doing nothing
-pytestmark = pytest.mark.xdist_group("reproduction")
-
 SHORT = ["--set", "simulation.duration=0.05"]
 
 
