@@ -10,8 +10,9 @@ child times every case ``K`` times after a warm-up call (numba caches warm); the
 each side's median kernel time per 100-s flight, the RK4 steps per second it implies, and
 the median over rounds of the per-round ratio new / baseline, so a comparison holds when the
 machine's speed drifts.  A case the baseline cannot fly (a model it does not have) shows only
-the new side.  ``--compile`` also times a fresh compile of one new model combination in this
-checkout (an empty ``QUADWIND_CACHE_DIR``, the package's own cached pieces warm).
+the new side.  ``--compile`` also times a fresh compile of the paper-s1 model combination on
+both sides, in the same alternating rounds (an empty ``QUADWIND_CACHE_DIR`` each time, the
+package's own cached pieces warm).
 
 Nothing here asserts: ratios are reported, never judged.
 """
@@ -98,12 +99,13 @@ import json, sys, time, numpy as np, quadwind
 from quadwind import sim
 from quadwind.dispatch import flight_kernel
 cfg = quadwind.load(sys.argv[1], json.loads(sys.argv[2]))
+clock = time.thread_time if sys.argv[3:] == ["cpu"] else time.perf_counter
 a = sim.kernel_args(cfg)
 buf = np.empty((sim.n_log_rows(cfg), a.lay.ncol))
 k = flight_kernel(cfg)
-t0 = time.perf_counter()
+t0 = clock()
 k(*a, *sim.turbulence_rng(cfg), buf)
-print("RESULT " + json.dumps({"compile_s": time.perf_counter() - t0,
+print("RESULT " + json.dumps({"compile_s": clock() - t0,
                               "misses": sum(k.stats.cache_misses.values())}))
 """
 
@@ -115,6 +117,19 @@ def _run(src: Path, code: str, *args: str, env: dict | None = None) -> dict:
         if line.startswith("RESULT "):
             return json.loads(line[7:])
     raise RuntimeError(f"child failed ({p.returncode}): {p.stderr[-1500:]}")
+
+
+def _compile(src: Path, clock: str) -> float:
+    """Seconds to compile paper-s1's flight kernel into an empty quadwind cache."""
+    cache = Path(tempfile.mkdtemp(prefix="quadwind-compile-"))
+    env = dict(os.environ, QUADWIND_CACHE_DIR=str(cache))
+    try:
+        res = _run(src, COMPILE_CHILD, "paper-s1", "[]", clock, env=env)
+    finally:
+        shutil.rmtree(cache, ignore_errors=True)
+    if res["misses"] != 1:
+        raise RuntimeError(f"expected one cache miss compiling, got {res['misses']}")
+    return res["compile_s"]
 
 
 def _worktree(rev: str) -> Path:
@@ -184,15 +199,21 @@ def main(argv=None) -> int:
                 f"[{min(ratios):.3f}, {max(ratios):.3f}] |"
             )
         if a.compile:
-            cache = Path(tempfile.mkdtemp(prefix="quadwind-compile-"))
-            env = dict(os.environ, QUADWIND_CACHE_DIR=str(cache))
-            try:
-                res = _run(REPO / "src", COMPILE_CHILD, "paper-s1", "[]", env=env)
-            finally:
-                shutil.rmtree(cache, ignore_errors=True)
+            comp = []
+            for r in range(a.rounds):
+                order = ("new", "baseline") if r % 2 == 0 else ("baseline", "new")
+                comp.append({s: _compile(sides[s], a.clock) for s in order})
+            new = [c["new"] for c in comp]
+            old = [c["baseline"] for c in comp]
+            ratios = [n / o for n, o in zip(new, old, strict=True)]
             print(
-                f"\nfresh compile of the paper-s1 combination (package pieces cached): "
-                f"{res['compile_s']:.1f} s ({res['misses']} cache miss)"
+                f"\nfresh compile of the paper-s1 combination (package pieces cached), "
+                f"{a.clock} clock: new {statistics.median(new):.1f} s, baseline "
+                f"{statistics.median(old):.1f} s, ratio {statistics.median(ratios):.3f} "
+                f"[{min(ratios):.3f}, {max(ratios):.3f}]; new "
+                + ", ".join(f"{x:.1f}" for x in new)
+                + "; baseline "
+                + ", ".join(f"{x:.1f}" for x in old)
             )
     finally:
         subprocess.run(
