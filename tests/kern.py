@@ -2,7 +2,7 @@
 
 The kernels return tuples (numba keeps them in registers); the tests compare arrays.  This
 module converts, and evaluates the models a config selects one call at a time, the way the
-flight loop (``quadwind.kernels.loop.fly``) calls them.
+flight loop (``quadwind.kernels.loop.bind``) calls them.
 """
 
 from __future__ import annotations

@@ -115,7 +115,7 @@ def bind(
     compiles their calls directly.  It is a function of its own, not inlined into the
     generated kernel that calls it (:mod:`quadwind.dispatch`): numba inlines at the level of
     its IR by deep-copying the callee block by block, and for this ~200-block loop that copy
-    was a third of a new combination's compile (36 s -> 23 s for paper-s1, numba 0.68; see
+    was a third of a new combination's compile (paper-s1: 38.8 s -> 26.4 s, numba 0.68; see
     docs/performance.md "Compile time").  It is not cached on its own either: it is compiled
     and linked into the generated kernel, whose cache holds its machine code.
     """
