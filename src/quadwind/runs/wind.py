@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import memory
 from ..config import Config, ConfigError, SimulationConfig
-from ..dispatch import wind_sampler
+from ..dispatch import compile_guard, wind_sampler
 
 _TOTAL = (
     ("u", "m/s", "total wind E x: mean + turbulence (Eq. 38 with q = 1)"),
@@ -80,7 +80,9 @@ def wind_record(cfg: Config, height: float) -> np.ndarray:
     qp = build_model(cfg, "turbulence")
     gusts = build_gusts(cfg)
     rng, nbuf = turbulence_rng(cfg)
-    wind_sampler(cfg)(wp, qp, gusts, float(height), s.dt, s.n_steps, rng, nbuf, out)
+    fn = wind_sampler(cfg)
+    with compile_guard(fn):  # like a flight's kernel: one process compiles, the others load
+        fn(wp, qp, gusts, float(height), s.dt, s.n_steps, rng, nbuf, out)
     return out
 
 
