@@ -53,7 +53,11 @@ def main(argv=None) -> int:
     from quadwind import sim
     from quadwind.dispatch import flight_kernel
 
-    cfg = quadwind.load(a.scenario, a.set)
+    try:
+        cfg = quadwind.load(a.scenario, a.set)
+    except quadwind.ConfigError as exc:
+        print(f"compile_profile: error: {exc}", file=sys.stderr)
+        return 2
     args = sim.kernel_args(cfg)
     buf = np.empty((sim.n_log_rows(cfg), args.lay.ncol))
     kernel = flight_kernel(cfg)
