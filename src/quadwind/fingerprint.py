@@ -35,10 +35,20 @@ def code_fingerprint() -> str:
     return _digest(PACKAGE.rglob("*.py"))
 
 
+# what marks a file whose code ends up in machine code: jitted functions, and the numba
+# extensions (overloads, intrinsics) they call
+_JIT_MARKS = ("njit", "@overload", "@intrinsic")
+
+
+def jitted_files() -> list[Path]:
+    """The package's source files that hold jitted functions or numba extensions."""
+    return [p for p in PACKAGE.rglob("*.py") if any(m in p.read_text() for m in _JIT_MARKS)]
+
+
 @lru_cache(maxsize=1)
 def jitted_fingerprint() -> str:
-    """Hash of the package's source files that hold jitted functions."""
-    return _digest([p for p in PACKAGE.rglob("*.py") if "njit" in p.read_text()])
+    """Hash of :func:`jitted_files`."""
+    return _digest(jitted_files())
 
 
 def cache_root() -> Path:

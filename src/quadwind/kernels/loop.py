@@ -30,6 +30,7 @@ from numba import njit, types
 from numba.extending import overload
 
 from ..state import NX
+from .borrow import borrow, release
 from .dynamics import motor_advance, motor_sq_into, rhs_into, rk4_finish, stage_into
 from .log import write_block, write_core
 from .status import STATUS_NONFINITE, STATUS_OK, STATUS_POSITION, STATUS_RATE
@@ -167,14 +168,24 @@ def bind(
         nrot = len(veh.spin)
         if Om0.shape[0] != nrot:
             raise ValueError("run_flight: Om0 must have one speed per rotor of veh")
-        x = x0.copy()
-        xn = np.empty(NX)
+        # the work arrays are used through borrowed views (no reference counts, see
+        # kernels.borrow); their owners are released after the loop
+        x_own = x0.copy()
+        xn_own = np.empty(NX)
         kbuf = np.empty((5, NX))  # RK4 stages k1..k4 and the stage state
         obuf = np.empty((3, nrot))  # squared rotor speeds at the step's start, middle, end
-        k1, k2, k3, k4, xs = kbuf[0], kbuf[1], kbuf[2], kbuf[3], kbuf[4]
-        O1, Oh, O2 = obuf[0], obuf[1], obuf[2]
-        Om = Om0.copy()
-        Omc = Om0.copy()
+        Om_own = Om0.copy()
+        Omc_own = Om0.copy()
+        eta_own = np.ones(nrot)  # each rotor's effectiveness (1 = healthy)
+        stuck_own = np.full(nrot, -1.0)  # the speed a stuck rotor holds (-1: not stuck)
+        x, xn = borrow(x_own), borrow(xn_own)
+        kb, ob = borrow(kbuf), borrow(obuf)
+        k1, k2, k3, k4, xs = kb[0], kb[1], kb[2], kb[3], kb[4]
+        O1, Oh, O2 = ob[0], ob[1], ob[2]
+        Om, Omc = borrow(Om_own), borrow(Omc_own)
+        eta, stuck = borrow(eta_own), borrow(stuck_own)
+        rows = borrow(log)  # the caller holds log and nbuf for the call
+        nbuf = borrow(nbuf)
         turb_on = qp.on
         ndim = nbuf.shape[1]
         if turb_on:
@@ -188,8 +199,6 @@ def bind(
         h2 = 0.5 * dt
         has_gusts = has_rows(gusts)  # both constants when there are none (None)
         has_faults = has_rows(faults)
-        eta = np.ones(nrot)  # each rotor's effectiveness (1 = healthy)
-        stuck = np.full(nrot, -1.0)  # the speed a stuck rotor holds (-1: not stuck)
         impaired = False
 
         # what the sensors report at t = 0: the accelerations of the initial state
@@ -247,7 +256,7 @@ def bind(
                     O1[i] *= eta[i]
             aw = rhs_into(x, t, O1, veh, aero, vw, turbB, dist, k1)
             if k % sim.log_every == 0:
-                row = log[nrow]
+                row = rows[nrow]
                 write_core(
                     row, t, x, Om, Omc, qd, U1, u2, rd, psi[0], veh, aero, turbB, dist, vw, aw
                 )
@@ -318,6 +327,15 @@ def bind(
                 for j in range(ndim):
                     nbuf[0, j] = rng.standard_normal()
                 ts = turb_advance(qp, ts, tc, dt, nbuf, 0)
+        # the owners' last use: numba releases them only after this, when no view is used
+        release(x_own)
+        release(xn_own)
+        release(kbuf)
+        release(obuf)
+        release(Om_own)
+        release(Omc_own)
+        release(eta_own)
+        release(stuck_own)
         return status, nrow, fail_time
 
     return fly

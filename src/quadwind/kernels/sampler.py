@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from ..state import IQ, IR, NX
+from .borrow import borrow, release
 from .log import write_block
 from .wind import gust_velocity
 
@@ -52,9 +53,13 @@ def bind(
         gusts and turbulence), the turbulence ``turb_u, turb_v, turb_w``, the turbulence model's
         diagnostics, and with gusts ``gust_x, gust_y, gust_z``.
         """
-        x = np.zeros(NX)
-        x[IR + 2] = z
-        x[IQ] = 1.0
+        x_own = np.zeros(NX)
+        x_own[IR + 2] = z
+        x_own[IQ] = 1.0
+        # no reference counts on the arrays the loop passes around (kernels.borrow)
+        x = borrow(x_own)
+        rows = borrow(out)
+        nbuf = borrow(nbuf)
         ndim = nbuf.shape[1]
         if qp.on:
             for j in range(ndim):
@@ -69,7 +74,7 @@ def bind(
         g = (0.0, 0.0, 0.0)
         for k in range(n_steps + 1):
             t = k * dt
-            row = out[k]
+            row = rows[k]
             row[0] = t
             vw = wind_height(wp, wind_time(wp, t), z)
             write_block(row, 1, wind_diag(wp, t, vw))
@@ -91,5 +96,6 @@ def bind(
                 for j in range(ndim):
                     nbuf[0, j] = rng.standard_normal()
                 ts = turb_advance(qp, ts, tc, dt, nbuf, 0)
+        release(x_own)  # after the last use of its view
 
     return sample
