@@ -109,6 +109,9 @@ def main(argv=None) -> int:
         f"{1e3 * tc:.1f} ms; ratio borrowed/counted {statistics.median(ratios):.3f} "
         f"[{min(ratios):.3f}, {max(ratios):.3f}] over {a.pairs} pairs (thread CPU time)"
     )
+    # on a shared machine noise only adds time: the fastest call of each is the steadier figure
+    fb, fc = (min(times[k]) for k in order)
+    print(f"fastest call of each: {1e3 * fb:.1f} ms against {1e3 * fc:.1f} ms, ratio {fb / fc:.3f}")
     return 0 if same else 1
 
 
