@@ -5,8 +5,10 @@ inlined helper (``rhs_into``, ``motor_sq_into``, the controllers' allocation) it
 count, and it lowers it again at the array's last use.  numba's LLVM pass that removes such
 pairs misses most of them in the flight loop, whose branches (the motor lag, the aerodynamic
 options, the log row) LLVM merges before the pass runs, and the pairs that stay are atomic
-instructions: on the paper's flight about a quarter of a step went into them (``perf record``
-samples in ``NRT_incref`` and ``NRT_decref``; docs/performance.md "Reference counts").
+instructions: on the paper's flight a fifth of the ``perf record`` samples fell in
+``NRT_incref`` and ``NRT_decref``, and the flight takes about 11 % less time without them
+(``bench/step_profile.py``, ``bench/refcount_ab.py``; docs/performance.md, "Reference counts
+out of the flight loop").
 
 :func:`borrow` returns a view of an array with no reference count (its meminfo is null, as
 for an array numba wraps around foreign memory with ``numba.carray``), on which every count
