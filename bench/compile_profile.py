@@ -22,11 +22,12 @@ import sys
 import tempfile
 import time
 
+import _scenario  # bench/_scenario.py: scripts here run with bench/ on sys.path
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("scenario", nargs="?", default="paper-s1")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    _scenario.add_arguments(ap)
     ap.add_argument("--passes", type=int, default=8, help="passes shown per function")
     a = ap.parse_args(argv)
     os.environ["QUADWIND_CACHE_DIR"] = tempfile.mkdtemp(prefix="quadwind-compile-")
@@ -49,14 +50,11 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    import quadwind
     from quadwind import sim
     from quadwind.dispatch import flight_kernel
 
-    try:
-        cfg = quadwind.load(a.scenario, a.set)
-    except quadwind.ConfigError as exc:
-        print(f"compile_profile: error: {exc}", file=sys.stderr)
+    cfg = _scenario.load("compile_profile", a.scenario, a.set)
+    if cfg is None:
         return 2
     args = sim.kernel_args(cfg)
     buf = np.empty((sim.n_log_rows(cfg), args.lay.ncol))

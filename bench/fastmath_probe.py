@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/fastmath_probe.py [SCENARIO] [--flags F,F,...] [--pairs N]
+    python bench/fastmath_probe.py [SCENARIO] [--set KEY=VALUE ...] [--flags F,F,...] [--pairs N]
 
 Runs ``SCENARIO``'s kernel (paper-s1 by default) in child processes, alternately as it is
 and with every ``numba.njit`` of the package (and of the generated kernel) given
@@ -25,6 +25,8 @@ import subprocess
 import sys
 import tempfile
 
+import _scenario  # bench/_scenario.py: scripts here run with bench/ on sys.path
+
 _CHILD = r"""
 import json, os, sys, time
 import numba
@@ -42,10 +44,11 @@ if flags:
     numba.njit = njit
 import numpy as np
 import quadwind
+
 from quadwind import sim
 from quadwind.dispatch import flight_kernel
 
-cfg = quadwind.load(sys.argv[1])
+cfg = quadwind.load(sys.argv[1], sys.argv[4:])
 args = sim.kernel_args(cfg)
 log = np.zeros((sim.n_log_rows(cfg), args.lay.ncol))
 kernel = flight_kernel(cfg)
@@ -61,7 +64,7 @@ print(json.dumps({"status": int(out[0]), "rows": int(out[1]), "fail_time": float
 """
 
 
-def _child(tmp: str, scenario: str, flags: str | None, reps: int) -> dict:
+def _child(tmp: str, scenario: str, sets: list, flags: str | None, reps: int) -> dict:
     env = dict(os.environ)
     if flags:
         env["QW_FASTMATH"] = flags
@@ -71,7 +74,7 @@ def _child(tmp: str, scenario: str, flags: str | None, reps: int) -> dict:
         env.pop("QW_FASTMATH", None)
     path = os.path.join(tmp, "fast.npy" if flags else "exact.npy")
     run = subprocess.run(
-        [sys.executable, "-c", _CHILD, scenario, path, str(reps)],
+        [sys.executable, "-c", _CHILD, scenario, path, str(reps), *sets],
         env=env,
         capture_output=True,
         text=True,
@@ -84,7 +87,7 @@ def _child(tmp: str, scenario: str, flags: str | None, reps: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("scenario", nargs="?", default="paper-s1")
+    _scenario.add_arguments(ap)
     ap.add_argument("--flags", default="contract,afn,reassoc,nsz,arcp")
     ap.add_argument("--pairs", type=int, default=8, help="alternating process pairs")
     ap.add_argument("--reps", type=int, default=5, help="timed calls per process")
@@ -99,20 +102,17 @@ def main(argv=None) -> int:
         return 2
     import numpy as np
 
-    import quadwind
     from quadwind import sim
 
-    try:
-        cfg = quadwind.load(a.scenario)
-    except quadwind.ConfigError as exc:
-        print(f"fastmath_probe: error: {exc}", file=sys.stderr)
+    cfg = _scenario.load("fastmath_probe", a.scenario, a.set)
+    if cfg is None:
         return 2
     names = [c[0] for c in sim.columns(cfg)]
     with tempfile.TemporaryDirectory(prefix="quadwind-fastmath-") as tmp:
         ratios = []
         for i in range(a.pairs):
             order = [None, a.flags] if i % 2 == 0 else [a.flags, None]
-            got = {f: _child(tmp, a.scenario, f, a.reps) for f in order}
+            got = {f: _child(tmp, a.scenario, a.set, f, a.reps) for f in order}
             ratios.append(got[a.flags]["time"] / got[None]["time"])
         exact, fast = np.load(got[None]["log"]), np.load(got[a.flags]["log"])
     for label, r in (("exact", got[None]), (f"fastmath={a.flags}", got[a.flags])):

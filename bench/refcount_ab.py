@@ -26,6 +26,8 @@ import time
 import types
 from pathlib import Path
 
+import _scenario  # bench/_scenario.py: scripts here run with bench/ on sys.path
+
 _IDENTITY = """from numba import njit as _njit
 
 
@@ -60,8 +62,7 @@ def _counted_loop_module():
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("scenario", nargs="?", default="paper-s1")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    _scenario.add_arguments(ap)
     ap.add_argument("--pairs", type=int, default=15, help="alternating timed pairs")
     a = ap.parse_args(argv)
     if a.pairs < 1:
@@ -70,15 +71,12 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    import quadwind
     from quadwind import sim
     from quadwind.dispatch import _ROLES, FLIGHT_FAMILIES
     from quadwind.kernels import loop
 
-    try:
-        cfg = quadwind.load(a.scenario, a.set)
-    except quadwind.ConfigError as exc:
-        print(f"refcount_ab: error: {exc}", file=sys.stderr)
+    cfg = _scenario.load("refcount_ab", a.scenario, a.set)
+    if cfg is None:
         return 2
     models = [
         getattr(cfg.selected(fam), role) for fam in FLIGHT_FAMILIES for role, _ in _ROLES[fam]

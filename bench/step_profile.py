@@ -24,6 +24,8 @@ import subprocess
 import sys
 import tempfile
 
+import _scenario  # bench/_scenario.py: scripts here run with bench/ on sys.path
+
 _LINE = re.compile(r"^\s*([\d.]+)%\s+(\S+(?: tid \d+)?)\s+\[\.\]\s+(\S+)")
 
 
@@ -31,14 +33,11 @@ def child(scenario: str, sets: list[str], reps: int) -> int:
     import numpy as np
     from numba.core.runtime import nrt
 
-    import quadwind
     from quadwind import sim
     from quadwind.dispatch import flight_kernel
 
-    try:
-        cfg = quadwind.load(scenario, sets)
-    except quadwind.ConfigError as exc:
-        print(f"step_profile: error: {exc}", file=sys.stderr)
+    cfg = _scenario.load("step_profile", scenario, sets)
+    if cfg is None:
         return 2
     args = sim.kernel_args(cfg)
     log = np.empty((sim.n_log_rows(cfg), args.lay.ncol))
@@ -54,8 +53,7 @@ def child(scenario: str, sets: list[str], reps: int) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("scenario", nargs="?", default="paper-s1")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    _scenario.add_arguments(ap)
     ap.add_argument("--reps", type=int, default=20, help="flights sampled")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
