@@ -98,6 +98,25 @@ def test_5_ranges_are_checked_for_the_python_api_too():
         cfg.replace(**{"vehicle.mass": 1e-320})
 
 
+def test_5_a_derived_config_checks_what_it_changes_and_not_what_it_shares(monkeypatch):
+    # a batch run's config shares every section it does not change with the base config,
+    # whose ranges were checked: those are not checked again (config.ranges._CHECKED)
+    from quadwind.config import ranges
+    from quadwind.config.core import with_values
+
+    cfg = load("hover")
+    checked = []
+    real = ranges._check_fields
+    monkeypatch.setattr(ranges, "_check_fields", lambda t, s: (checked.append(t), real(t, s)))
+    run = with_values(cfg, {"simulation.seed": 7, "vehicle.mass": 1.1})
+    assert {"simulation", "vehicle"} <= set(checked)
+    assert "wind" not in checked and "controller" not in checked
+    assert run.wind is cfg.wind
+    # a changed section is always checked, whatever was found in range before
+    with pytest.raises(ConfigError, match="vehicle.mass"):
+        with_values(run, {"vehicle.mass": 1e-320})
+
+
 # --------------------------------------------------------------------------------------
 # 8: the minor ones on the input side
 

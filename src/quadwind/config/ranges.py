@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 
 from ..schema import ConfigError
 
@@ -148,8 +149,28 @@ def check_value(name: str, kind: str, value, positive: bool = False) -> None:
             )
 
 
+# sections already found in range, by identity: sections are frozen, and a config derived
+# from another (a batch run's seed and dispersions, the controller's model of the vehicle)
+# shares every section it does not change, which need not be checked again (it was 9 % of a
+# batch flight's time).  Bounded, and holding the section so that its id is not reused.
+_CHECKED: dict[int, tuple[str, object]] = {}
+_CHECKED_MAX = 4096
+_CHECKED_LOCK = threading.Lock()
+
+
 def check_section(table: str, sec) -> None:
     """Check every number of the section ``[table]`` against its range."""
+    hit = _CHECKED.get(id(sec))
+    if hit is not None and hit[1] is sec and hit[0] == table:
+        return
+    _check_fields(table, sec)
+    with _CHECKED_LOCK:
+        if len(_CHECKED) >= _CHECKED_MAX:
+            _CHECKED.clear()
+        _CHECKED[id(sec)] = (table, sec)
+
+
+def _check_fields(table: str, sec) -> None:
     for f in dataclasses.fields(sec):
         kind = f.metadata.get("kind", "float")
         name = f"{table}.{f.name}"
