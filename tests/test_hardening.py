@@ -145,6 +145,51 @@ def test_2_two_threads_racing_for_one_out_one_wins_one_gets_a_clear_error(tmp_pa
     assert not leftovers(tmp_path, "D")
 
 
+def test_2_a_writer_that_checked_an_absent_out_never_replaces_what_another_wrote(
+    tmp_path, monkeypatch
+):
+    # the interleaving that made the test above fail once in a full run: the late writer
+    # checked --out while it was absent, the other then claimed and filled it, and the late
+    # one took the "replace what was checked" path and overwrote the other's result
+    out = tmp_path / "D"
+    real = outdir.unchanged
+    first = threading.Event()
+    done = threading.Event()
+
+    def slow_unchanged(path):
+        ok = real(path)
+        if threading.current_thread().name == "late" and not first.is_set():
+            first.set()
+            done.wait(10)  # the other writer claims and fills --out meanwhile
+        return ok
+
+    monkeypatch.setattr(outdir, "unchanged", slow_unchanged)
+    results = {}
+
+    def writer(name):
+        try:
+            with atomic_dir(out) as tmp:
+                (tmp / "who").write_text(name)
+                if name == "early":
+                    first.wait(10)  # start the swap after the late writer's first check
+            results[name] = "ok"
+        except ConfigError as exc:
+            results[name] = str(exc)
+        finally:
+            if name == "early":
+                done.set()
+
+    threads = [threading.Thread(target=writer, args=(n,), name=n) for n in ("late", "early")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert results["early"] == "ok"
+    assert "another command wrote it first" in results["late"]
+    assert (out / "who").read_text() == "early"
+    assert not leftovers(tmp_path, "D")
+
+
 def test_2_two_processes_into_one_out(tmp_path):
     out = tmp_path / "D"
     cmd = [sys.executable, "-m", "quadwind", "run", "hover", "--set"]

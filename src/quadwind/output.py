@@ -249,6 +249,13 @@ def _swap_in(tmp: Path, out: Path) -> None:
                 "--out?); this result was not written"
             ) from None
         return
+    # only a directory that was there at the check (--force) is replaced: one that another
+    # writer filled since (it was absent or empty when checked) is theirs
+    if not outdir.unchanged(out):
+        raise ConfigError(
+            f"--out {out}: another command wrote it first (another quadwind into the same "
+            "--out?); this result was not written"
+        )
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     os.replace(out, old)
     os.replace(tmp, out)
