@@ -20,3 +20,12 @@ def load(prog: str, scenario: str, sets: list[str]):
     except quadwind.ConfigError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return None
+
+
+def counts_ok(prog: str, **counts: int) -> bool:
+    """Whether every ``--name N`` is at least 1; else one line on stderr for the first."""
+    for name, n in counts.items():
+        if n < 1:
+            print(f"{prog}: error: --{name} {n}: must be at least 1", file=sys.stderr)
+            return False
+    return True

@@ -35,8 +35,7 @@ def main(argv=None) -> int:
     _scenario.add_arguments(ap)
     ap.add_argument("--runs", type=int, default=20, help="flights profiled")
     a = ap.parse_args(argv)
-    if a.runs < 1:
-        print(f"batch_profile: error: --runs {a.runs}: must be at least 1", file=sys.stderr)
+    if not _scenario.counts_ok("batch_profile", runs=a.runs):
         return 2
     cfg = _scenario.load("batch_profile", a.scenario, a.set)
     if cfg is None:

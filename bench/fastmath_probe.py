@@ -94,11 +94,14 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     known = {"contract", "afn", "reassoc", "nsz", "arcp", "nnan", "ninf", "fast"}
     bad = [f for f in a.flags.split(",") if f not in known] if a.flags != "all" else []
-    if bad or a.pairs < 1 or a.reps < 1:
-        what = f"--flags {a.flags}: {bad[0]!r} is not one of {sorted(known)} or 'all'"
-        if not bad:
-            what = "--pairs and --reps: must be at least 1"
-        print(f"fastmath_probe: error: {what}", file=sys.stderr)
+    if bad:
+        print(
+            f"fastmath_probe: error: --flags {a.flags}: {bad[0]!r} is not one of "
+            f"{sorted(known)} or 'all'",
+            file=sys.stderr,
+        )
+        return 2
+    if not _scenario.counts_ok("fastmath_probe", pairs=a.pairs, reps=a.reps):
         return 2
     import numpy as np
 

@@ -65,8 +65,7 @@ def main(argv=None) -> int:
     _scenario.add_arguments(ap)
     ap.add_argument("--pairs", type=int, default=15, help="alternating timed pairs")
     a = ap.parse_args(argv)
-    if a.pairs < 1:
-        print(f"refcount_ab: error: --pairs {a.pairs}: must be at least 1", file=sys.stderr)
+    if not _scenario.counts_ok("refcount_ab", pairs=a.pairs):
         return 2
 
     import numpy as np

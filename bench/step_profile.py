@@ -59,8 +59,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.child:
         return child(a.scenario, a.set, a.reps)
-    if a.reps < 1:
-        print(f"step_profile: error: --reps {a.reps}: must be at least 1", file=sys.stderr)
+    if not _scenario.counts_ok("step_profile", reps=a.reps):
         return 2
     perf = shutil.which("perf")
     if perf is None:
