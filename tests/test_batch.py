@@ -46,6 +46,26 @@ def test_batch_of_8_equals_8_single_runs_bitwise():
             assert np.array_equal(m[k], b.metrics[k][i], equal_nan=True), (i, k)
     # the dispersion really varies
     assert np.std(b.metrics["vehicle.mass"]) > 1.0
+    # without kept series the batch skips the Euler-angle columns: same metrics, bit for bit
+    lean = simulate_batch(cfg, 8, seed=11, threads=2)
+    for k in metrics_mod.NUMERIC_METRICS:
+        assert np.array_equal(lean.metrics[k], b.metrics[k], equal_nan=True), k
+
+
+def test_a_run_without_angles_differs_only_in_the_angle_columns():
+    from quadwind.sim import columns, run_kernel
+
+    cfg = _cfg()
+    full, _ = run_kernel(cfg)
+    lean, _ = run_kernel(cfg, angles=False)
+    names = [c[0] for c in columns(cfg)]
+    angles = {"roll", "pitch", "yaw", "roll_d", "pitch_d", "yaw_d"}
+    assert angles <= set(names)
+    for j, name in enumerate(names):
+        if name in angles:
+            assert np.isnan(lean[:, j]).all() and np.isfinite(full[:, j]).all(), name
+        else:
+            assert np.array_equal(lean[:, j], full[:, j], equal_nan=True), name
 
 
 def test_run_i_is_the_same_whatever_n_chunking_or_threads():

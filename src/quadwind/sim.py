@@ -201,6 +201,7 @@ def build_sim(cfg: Config) -> Sim:
         log_every=s.log_every,
         max_pos_error=s.max_position_error,
         max_rate=s.max_body_rate,
+        angles=True,
     )
 
 
@@ -572,9 +573,15 @@ def n_log_rows(cfg: Config) -> int:
     return cfg.simulation.n_steps // cfg.simulation.log_every + 1
 
 
-def run_kernel(cfg: Config, seed_seq=None, log: np.ndarray | None = None):
-    """Run the kernel for ``cfg``; return ``(log_rows, status)``. Releases the GIL."""
+def run_kernel(cfg: Config, seed_seq=None, log: np.ndarray | None = None, angles: bool = True):
+    """Run the kernel for ``cfg``; return ``(log_rows, status)``. Releases the GIL.
+
+    ``angles=False`` leaves the Euler-angle columns (``roll`` .. ``yaw_d``) NaN, for a caller
+    that keeps only the metrics (a batch); every other column is the same, bit for bit.
+    """
     args = kernel_args(cfg)
+    if not angles:
+        args = args._replace(sim=args.sim._replace(angles=False))
     rng, nbuf = turbulence_rng(cfg, seed_seq)
     if log is None:
         log = np.empty((n_log_rows(cfg), args.lay.ncol))

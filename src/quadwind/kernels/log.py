@@ -89,7 +89,7 @@ def core_columns(n: int) -> tuple:
 
 
 @njit(cache=True)
-def write_core(row, t, x, Om, Omc, qd, U1, u2, rd, psi, veh, aero, turbB, dist, vw, aw):
+def write_core(row, t, x, Om, Omc, qd, U1, u2, rd, psi, veh, aero, turbB, dist, vw, aw, angles):
     """Fill the core columns of ``row`` for time ``t``.
 
     ``rd`` is the path's output at ``t`` (position and its derivatives), ``psi`` the heading,
@@ -97,20 +97,21 @@ def write_core(row, t, x, Om, Omc, qd, U1, u2, rd, psi, veh, aero, turbB, dist, 
     ``aw`` what the right-hand side at ``x`` returned (:func:`.dynamics.rhs_into`: ``R``, the
     relative wind and the body's aerodynamic wrench; the RK4 step's first stage is at this
     state, so the row takes them from it instead of computing them a second time).
+    ``angles`` false leaves the six Euler-angle columns NaN (a batch that keeps only metrics).
     """
     n = len(veh.spin)  # a compile-time constant: the rotor loops unroll
     row[0] = t
     for i in range(13):
         row[1 + i] = x[i]
     q = (x[6], x[7], x[8], x[9])
-    eul = euler(q)
+    eul = euler(q) if angles else (math.nan, math.nan, math.nan)
     for i in range(3):
         row[14 + i] = eul[i]
     for i in range(n):
         row[NHEAD + i] = Om[i]
         row[NHEAD + n + i] = Omc[i]
     c = NHEAD + 2 * n  # first column of _TAIL
-    euld = euler(qd)
+    euld = euler(qd) if angles else (math.nan, math.nan, math.nan)
     pe2 = 0.0
     for i in range(3):
         row[c + i] = rd[0][i]

@@ -258,7 +258,23 @@ def bind(
             if k % sim.log_every == 0:
                 row = rows[nrow]
                 write_core(
-                    row, t, x, Om, Omc, qd, U1, u2, rd, psi[0], veh, aero, turbB, dist, vw, aw
+                    row,
+                    t,
+                    x,
+                    Om,
+                    Omc,
+                    qd,
+                    U1,
+                    u2,
+                    rd,
+                    psi[0],
+                    veh,
+                    aero,
+                    turbB,
+                    dist,
+                    vw,
+                    aw,
+                    sim.angles,
                 )
                 write_block(row, lay.ctrl, cdiag)
                 write_block(row, lay.wind, wind_diag(wp, t, vm))

@@ -80,6 +80,9 @@ class Sim(NamedTuple):
     log_every: int
     max_pos_error: float  # m; beyond it the run is declared diverged
     max_rate: float  # rad/s; beyond it the run is declared diverged
+    # write the Euler-angle columns; a batch that keeps only metrics skips them (the metrics
+    # do not read them, and their atan2/asin were a tenth of a step)
+    angles: bool = True
 
 
 class Layout(NamedTuple):

@@ -152,7 +152,8 @@ def simulate_batch(
     threads : int
         Worker threads (0 = all cores).
     keep_timeseries : bool
-        Keep each run's time series, decimated by ``keep_every`` rows.
+        Keep each run's time series, decimated by ``keep_every`` rows.  Without it the runs
+        skip the Euler-angle columns, which no metric reads (about a tenth of a flight).
     start : int
         Index of the first run (a chunk of a larger batch: runs ``start .. start+n-1``).
     progress : callable, optional
@@ -233,7 +234,8 @@ def simulate_batch(
         buf = getattr(local, "buf", None)
         if buf is None or buf.shape[0] < nrows:
             buf = local.buf = np.empty((nrows, ncol))
-        data, status = run_kernel(cfg, log=buf)
+        # the metrics do not read the Euler angles: a batch that keeps no series skips them
+        data, status = run_kernel(cfg, log=buf, angles=kept is not None)
         res = Result(data=data, config=cfg, status=status)
         m = metrics_mod.of_result(res)
         m["reason"] = status.reason
