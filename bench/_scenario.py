@@ -26,6 +26,7 @@ def counts_ok(prog: str, **counts: int) -> bool:
     """Whether every ``--name N`` is at least 1; else one line on stderr for the first."""
     for name, n in counts.items():
         if n < 1:
-            print(f"{prog}: error: --{name} {n}: must be at least 1", file=sys.stderr)
+            flag = name.replace("_", "-")
+            print(f"{prog}: error: --{flag} {n}: must be at least 1", file=sys.stderr)
             return False
     return True
