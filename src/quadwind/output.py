@@ -229,6 +229,13 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run"):
         outdir.forget(out)
 
 
+def _written_first(out: Path) -> ConfigError:
+    return ConfigError(
+        f"--out {out}: another command wrote it first (another quadwind into the same --out?); "
+        "this result was not written"
+    )
+
+
 def _swap_in(tmp: Path, out: Path) -> None:
     """Rename ``tmp`` to ``out``: claim ``out`` if it is new, else replace what was checked."""
     if not outdir.unchanged(out):
@@ -244,18 +251,12 @@ def _swap_in(tmp: Path, out: Path) -> None:
         except OSError as exc:
             if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
                 raise
-            raise ConfigError(
-                f"--out {out}: another command wrote it first (another quadwind into the same "
-                "--out?); this result was not written"
-            ) from None
+            raise _written_first(out) from None
         return
     # only a directory that was there at the check (--force) is replaced: one that another
     # writer filled since (it was absent or empty when checked) is theirs
     if not outdir.unchanged(out):
-        raise ConfigError(
-            f"--out {out}: another command wrote it first (another quadwind into the same "
-            "--out?); this result was not written"
-        )
+        raise _written_first(out)
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     os.replace(out, old)
     os.replace(tmp, out)
