@@ -190,7 +190,7 @@ def build_disturbance(cfg: Config) -> Disturbance:
     )
 
 
-def build_sim(cfg: Config) -> Sim:
+def build_sim(cfg: Config, angles: bool = True) -> Sim:
     s = cfg.simulation
     rate = cfg.controller.rate
     hold = max(1, int(round(1.0 / (rate * s.dt)))) if rate > 0 else 1
@@ -201,7 +201,7 @@ def build_sim(cfg: Config) -> Sim:
         log_every=s.log_every,
         max_pos_error=s.max_position_error,
         max_rate=s.max_body_rate,
-        angles=True,
+        angles=angles,
     )
 
 
@@ -276,8 +276,11 @@ def initial_state(cfg: Config, veh: Vehicle, tp) -> np.ndarray:
     return make_state(ini.position, ini.velocity, q, ini.rates)
 
 
-def kernel_args(cfg: Config) -> KernelArgs:
-    """The bundles of the plant and the selected models, the layout and the initial state."""
+def kernel_args(cfg: Config, angles: bool = True) -> KernelArgs:
+    """The bundles of the plant and the selected models, the layout and the initial state.
+
+    ``angles=False``: the kernel leaves the Euler-angle columns NaN (see :func:`run_kernel`).
+    """
     veh = build_vehicle(cfg)
     n = len(veh.spin)
     hov = hover_rotor_speed(veh.m, veh.g, veh.kT, n)
@@ -301,7 +304,7 @@ def kernel_args(cfg: Config) -> KernelArgs:
         cveh=cveh,
         aero=build_aero(cfg),
         dist=build_disturbance(cfg),
-        sim=build_sim(cfg),
+        sim=build_sim(cfg, angles),
         lay=layout(cfg, n),
         cp=cp,
         mem0=mem0,
@@ -579,9 +582,7 @@ def run_kernel(cfg: Config, seed_seq=None, log: np.ndarray | None = None, angles
     ``angles=False`` leaves the Euler-angle columns (``roll`` .. ``yaw_d``) NaN, for a caller
     that keeps only the metrics (a batch); every other column is the same, bit for bit.
     """
-    args = kernel_args(cfg)
-    if not angles:
-        args = args._replace(sim=args.sim._replace(angles=False))
+    args = kernel_args(cfg, angles)
     rng, nbuf = turbulence_rng(cfg, seed_seq)
     if log is None:
         log = np.empty((n_log_rows(cfg), args.lay.ncol))

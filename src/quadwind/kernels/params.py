@@ -82,7 +82,7 @@ class Sim(NamedTuple):
     max_rate: float  # rad/s; beyond it the run is declared diverged
     # write the Euler-angle columns; a batch that keeps only metrics skips them (the metrics
     # do not read them, and their atan2/asin were a tenth of a step)
-    angles: bool = True
+    angles: bool
 
 
 class Layout(NamedTuple):
