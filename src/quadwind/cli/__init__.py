@@ -15,6 +15,7 @@ import sys
 from ..schema import ConfigError
 from . import commands
 from .errors import last_resort
+from .exit import fast_exit
 
 EXIT_INPUT = 2
 EXIT_DIVERGED = commands.EXIT_DIVERGED
@@ -169,3 +170,12 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except Exception as exc:  # noqa: BLE001 - the last resort: still one line (cli.errors)
         return last_resort(exc)
+
+
+def entry() -> None:
+    """The ``quadwind`` console script: :func:`main`, then :func:`~quadwind.cli.exit.fast_exit`."""
+    try:
+        code = main()
+    except SystemExit as exc:  # argparse's --help and its usage errors
+        code = exc.code
+    fast_exit(code)

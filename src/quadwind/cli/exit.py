@@ -1,0 +1,43 @@
+"""Ending the ``quadwind`` process without the interpreter's teardown.
+
+A command that has loaded numba's compiled kernels leaves hundreds of thousands of objects
+(numba's type system, llvmlite's handles on LLVM modules) that Python's finalisation frees
+one by one before the process ends: 0.15 s after ``import numba`` alone and about 0.4 s
+after a ``quadwind run`` on the machine of docs/performance.md (``python
+bench/startup_profile.py``), a fifth of a warm run.  The operating system reclaims the
+memory anyway.  :func:`fast_exit` does what the interpreter's exit does that has an effect
+outside the process (the ``atexit`` handlers: logging, multiprocessing, ``weakref.finalize``,
+then the flush of the standard streams) and skips the rest with :func:`os._exit`.  Every
+file the commands write is closed before they return; when a thread that is not a daemon
+is still running, the exit is the interpreter's own, which waits for it.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import sys
+import threading
+
+
+def _busy_threads() -> bool:
+    main = threading.main_thread()
+    return any(t is not main and not t.daemon and t.is_alive() for t in threading.enumerate())
+
+
+def fast_exit(code) -> None:
+    """End the process with ``code`` (an int, None = 0, or a message = 1, as SystemExit)."""
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    if _busy_threads():
+        raise SystemExit(code)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (quadwind ... | head): nothing to flush to
+            pass
+    os._exit(code)

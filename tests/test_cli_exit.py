@@ -1,0 +1,70 @@
+"""The console script's fast exit (quadwind.cli.exit): what an exit must still do, it does.
+
+Each test runs a child that calls ``quadwind.cli.entry()`` the way the ``quadwind`` script
+does, with its standard streams on pipes (block-buffered, so unflushed output would be lost).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+
+def child(code: str, *argv: str) -> subprocess.CompletedProcess:
+    src = "import sys\nsys.argv = ['quadwind', *sys.argv[1:]]\n" + textwrap.dedent(code)
+    return subprocess.run(
+        [sys.executable, "-c", src, *argv], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_output_and_atexit_handlers_survive_the_fast_exit(tmp_path):
+    p = child(
+        """
+        import atexit
+        atexit.register(print, "atexit handler ran")
+        from quadwind.cli import entry
+        entry()
+        print("not reached: entry() ends the process")
+        """,
+        "scenario",
+        "list",
+    )
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert any(line.startswith("paper-s1 ") for line in lines)  # the command's output
+    assert lines[-1] == "atexit handler ran"
+    assert "not reached" not in p.stdout
+
+
+def test_exit_status_is_the_commands():
+    code = "from quadwind.cli import entry\nentry()\n"
+    bad = child(code, "run", "paper-s1", "--set", "simulation.dt=-1", "--out", "never")
+    assert bad.returncode == 2
+    assert bad.stderr.count("\n") == 1 and "simulation.dt" in bad.stderr
+    usage = child(code, "no-such-command")
+    assert usage.returncode == 2 and "invalid choice" in usage.stderr
+    helped = child(code, "--help")
+    assert helped.returncode == 0 and helped.stdout.startswith("usage: quadwind")
+
+
+def test_a_running_thread_is_waited_for(tmp_path):
+    done = tmp_path / "thread-done"
+    p = child(
+        f"""
+        import threading, time
+        from pathlib import Path
+
+        def late():
+            time.sleep(0.5)
+            Path({str(done)!r}).write_text("yes")
+
+        threading.Thread(target=late).start()  # not a daemon: the exit must wait for it
+        from quadwind.cli import entry
+        entry()
+        """,
+        "scenario",
+        "list",
+    )
+    assert p.returncode == 0, p.stderr
+    assert done.read_text() == "yes"
