@@ -21,7 +21,7 @@ from quadwind.cli import main
 from quadwind.config import ConfigError
 from quadwind.kernels import turbulence as codes
 from quadwind.kernels.turbulence import intensities, scale_lengths
-from quadwind.kernels.wind import schedule_eval, shear_speed
+from quadwind.kernels.wind import cos_sin, schedule_eval, shear_speed
 from quadwind.models.turbulence import dryden
 from quadwind.models.wind import power_law
 from quadwind.runs.wind import wind_columns, wind_record
@@ -268,6 +268,40 @@ def test_schedules_match_the_paper_formulas(name, gamma, speed):
         W = speed(t) * 5.0**0.143
         g = gamma(t)
         assert vw == pytest.approx([W * math.cos(g), W * math.sin(g), 0.0], abs=1e-12)
+
+
+def _bits(x):
+    return np.float64(x).view(np.int64)
+
+
+def _direction_bundle(pieces):
+    """A power-law bundle with the direction pieces ``(until, start_deg, rate_deg_s)``."""
+    from types import SimpleNamespace as Piece
+
+    sched = [Piece(until=u, start=v, rate=r) for u, v, r in pieces]
+    de, dv, dr = power_law.schedule_tuples("d", sched, math.pi / 180.0)
+    se, sv, sr = power_law.schedule_tuples("s", [Piece(until=math.inf, start=5.0, rate=0.0)])
+    return power_law.PowerLaw(True, 1.0, 0.143, 0.1, se, sv, sr, de, dv, dr, power_law._cs(dv, dr))
+
+
+@pytest.mark.parametrize("n", [5, 40])  # tuples (up to 16 pieces) and arrays (longer)
+def test_constant_direction_pieces_give_the_bits_of_the_angle_formula(n):
+    # at_time takes a constant piece's cos and sin from a table built once; they must be
+    # those of the angle v0 + rate (t - start), sign of zero included (sin(-0.0) = -0.0)
+    pieces = []
+    for i in range(n):
+        until = 10.0 * (i + 1) if i < n - 1 else math.inf
+        start = (-0.0, 0.0, 17.0, -33.5)[i % 4]
+        rate = (0.0, -0.0, 1.5, 0.0, -2.0)[i % 5]
+        pieces.append((until, start, rate))
+    w = _direction_bundle(pieces)
+    assert (len(w.dir_end) > 16) == (n > 16)
+    times = np.concatenate([np.linspace(0.0, 10.0 * n + 5.0, 4001), 10.0 * np.arange(n)])
+    for t in times:
+        _, c, s = power_law.at_time(w, float(t))
+        gam = schedule_eval(float(t), w.dir_end, w.dir_v0, w.dir_rate)
+        c0, s0 = cos_sin(gam)
+        assert (_bits(c), _bits(s)) == (_bits(c0), _bits(s0)), (t, gam)
 
 
 def _jump(f, tb, eps=1e-9):

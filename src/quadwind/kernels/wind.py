@@ -21,13 +21,26 @@ def schedule_eval(t, ends, v0, rate):
     ``v0[k] + rate[k] (t - start_k)``.  Times past the last end use the last piece (the
     Python layer checks that the schedule covers the run).
     """
+    k, start = schedule_piece(t, ends)
+    return v0[k] + rate[k] * (t - start)
+
+
+@njit(cache=True, inline="always")
+def schedule_piece(t, ends):
+    """``(k, start_k)``: the piece of a schedule (see :func:`schedule_eval`) that holds ``t``."""
     n = len(ends)
     start = 0.0
     for k in range(n):
         if t < ends[k] or k == n - 1:
-            return v0[k] + rate[k] * (t - start)
+            return k, start
         start = ends[k]
-    return v0[n - 1]
+    return n - 1, start
+
+
+@njit(cache=True)
+def cos_sin(a):
+    """``(cos a, sin a)``, compiled as the kernels compile them (one ``sincos`` call)."""
+    return math.cos(a), math.sin(a)
 
 
 @njit(cache=True, inline="always")

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ...kernels.wind import schedule_eval, shear_speed
+from ...kernels.wind import cos_sin, schedule_eval, schedule_piece, shear_speed
 from .. import MeanWind, register
 
 MAX_PIECES = 16  # schedules up to this long are padded tuples; longer ones arrays
@@ -30,6 +30,7 @@ class PowerLaw(NamedTuple):
     dir_end: tuple  # direction schedule: end times, s
     dir_v0: tuple  # direction at piece start, rad
     dir_rate: tuple  # slope, rad/s
+    dir_cs: tuple  # (cos, sin) of each constant piece's direction; NaNs for a ramp
 
 
 def schedule_tuples(name, pieces, factor=1.0):
@@ -60,7 +61,24 @@ def build(ctx, section) -> PowerLaw:
     w = ctx.config.wind
     se, sv, sr = schedule_tuples("wind.speed", w.speed, w.speed_factor)
     de, dv, dr = schedule_tuples("wind.direction_deg", w.direction_deg, math.pi / 180.0)
-    return PowerLaw(bool(w.enabled), w.z0, w.alpha, w.min_height, se, sv, sr, de, dv, dr)
+    return PowerLaw(
+        bool(w.enabled), w.z0, w.alpha, w.min_height, se, sv, sr, de, dv, dr, _cs(dv, dr)
+    )
+
+
+def _cs(v0, rate):
+    """``dir_cs``: ``(cos, sin)`` of each constant piece, computed once instead of each call.
+
+    A constant piece's angle in :func:`at_time` is ``v0 + rate (t - start)`` with
+    ``rate = +-0`` and ``t - start >= 0``, which is ``v0 + rate`` to the bit (the sign of the
+    zero included), and :func:`~quadwind.kernels.wind.cos_sin` computes its cosine and sine
+    with the compiled code's own ``sincos``: the flight's numbers do not change.
+    """
+    nan = (math.nan, math.nan)
+    cs = [cos_sin(v + r) if r == 0.0 else nan for v, r in zip(v0, rate, strict=True)]
+    if isinstance(v0, np.ndarray):  # a long schedule: arrays (schedule_tuples)
+        return np.array(cs, dtype=float).reshape(len(cs), 2)
+    return tuple(cs)
 
 
 @njit(cache=True)
@@ -69,7 +87,11 @@ def at_time(p, t):
     if not p.enabled:
         return 0.0, 1.0, 0.0
     W0 = schedule_eval(t, p.sp_end, p.sp_v0, p.sp_rate)
-    gam = schedule_eval(t, p.dir_end, p.dir_v0, p.dir_rate)
+    k, start = schedule_piece(t, p.dir_end)
+    if p.dir_rate[k] == 0.0:  # a constant direction: three sincos calls a step fewer
+        cs = p.dir_cs[k]
+        return W0, cs[0], cs[1]
+    gam = p.dir_v0[k] + p.dir_rate[k] * (t - start)
     return W0, math.cos(gam), math.sin(gam)
 
 
