@@ -40,6 +40,7 @@ import argparse
 import datetime as _dt
 import importlib.util
 import json
+import math
 import os
 import platform
 import shutil
@@ -93,13 +94,20 @@ class Row:
     skipped: str = ""
 
     @property
+    def failed(self) -> bool:
+        """A run of the command failed (its sample is NaN; the notes say how)."""
+        return any(isinstance(x, float) and math.isnan(x) for x in self.samples)
+
+    @property
     def median(self) -> float:
-        return statistics.median(self.samples)
+        return math.nan if self.failed else statistics.median(self.samples)
 
     @property
     def met(self) -> bool | None:
         if self.target is None or not self.samples:
             return None
+        if self.failed:
+            return False
         return self.median <= self.target if self.sense == "<=" else self.median >= self.target
 
     @property
@@ -148,6 +156,8 @@ def fmt(x: float, unit: str = "") -> str:
 
 
 def spread(samples: list, unit: str) -> str:
+    if any(isinstance(x, float) and math.isnan(x) for x in samples):
+        return "a run failed (see the notes)"
     if len(samples) < 2:
         return "-"
     lo, hi, med = min(samples), max(samples), statistics.median(samples)
@@ -261,9 +271,10 @@ def child(cmd: list, env: dict | None = None) -> tuple[float, float, int, str]:
 
 
 def quadwind_cmd() -> list:
-    """The installed ``quadwind`` console script next to this interpreter, else ``-m``."""
-    exe = Path(sys.executable).with_name("quadwind")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "quadwind"]
+    """``python -m quadwind``: what the console script runs, from the package this
+    interpreter imports (a ``PYTHONPATH`` at another tree included; the installed script
+    imports the installed package's entry point, which another tree may not have)."""
+    return [sys.executable, "-m", "quadwind"]
 
 
 def timed(fn, reps: int) -> list:
@@ -422,8 +433,9 @@ def bench_cli(rep: Report, K: int, quick: bool, tmp: Path) -> None:
     child([*qw, "run", "paper-s1", "--out", str(tmp / "warm"), "--quiet", "--force"])
     for i in range(K):
         w, r, rc, err = child([*qw, "run", "paper-s1", "--out", str(tmp / f"cli{i}"), "--quiet"])
-        if rc != 0:
+        if rc != 0:  # a failed run is no measurement: NaN, and the row says so
             rep.notes.append(f"quadwind run exited {rc}: {err.strip()}")
+            w = r = math.nan
         walls.append(w)
         rss.append(r / MB)
     rep.targets.append(
@@ -448,7 +460,7 @@ def bench_cli(rep: Report, K: int, quick: bool, tmp: Path) -> None:
         Row(
             "peak RSS, one 100-s run at full rate via the API (no file written)",
             "MB",
-            [a[1] / MB for a in api],
+            [a[1] / MB if a[2] == 0 else math.nan for a in api],
             300,
             "<=",
         )
@@ -472,6 +484,7 @@ def bench_cold(rep: Report, H: int, tmp: Path) -> None:
         )
         if rc != 0:
             rep.notes.append(f"cold quadwind run exited {rc}: {err.strip()}")
+            w = math.nan
         walls.append(w)
         w2, *_ = child([*qw, "run", "paper-s1", "--out", str(tmp / f"cold{i}b"), "--quiet"], env)
         warm.append(w2)
@@ -574,8 +587,9 @@ def bench_batch(rep: Report, K: int, H: int, quick: bool, tmp: Path) -> None:
                 f"simulation.duration={T}",
             ]
         )
-        if rc != 0:
+        if rc != 0:  # a failed run is no measurement
             rep.notes.append(f"quadwind batch exited {rc}: {err.strip()}")
+            w = r = math.nan
         walls.append(w)
         rss.append(r / MB)
     scale = N_cli / 1000 * T / 100
@@ -614,6 +628,7 @@ def bench_batch(rep: Report, K: int, H: int, quick: bool, tmp: Path) -> None:
         )
         if rc != 0:
             rep.notes.append(f"quadwind batch (N={N_big}) exited {rc}: {err.strip()}")
+            w = r = math.nan
         rss.append(r / MB)
         walls.append(w)
     rep.info.append(Row(f"  wall of the N={N_big:,} x 10-s batch", "s", walls))
