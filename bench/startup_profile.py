@@ -26,7 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _scenario import add_arguments, counts_ok
+from _scenario import add_arguments, counts_ok, load
 
 # The child: timers around named functions, each phase's time exclusive of the phases
 # nested in it (the registries are set up inside the config check, which builds the
@@ -129,8 +129,6 @@ def main() -> int:
     a = ap.parse_args()
     if not counts_ok("startup_profile.py", runs=a.runs):
         return 2
-    from _scenario import load
-
     if load("startup_profile.py", a.scenario, a.set) is None:
         return 2
     sets = [x for kv in a.set for x in ("--set", kv)]

@@ -40,7 +40,7 @@ import quadwind
 from quadwind import sim
 from quadwind.dispatch import flight_kernel
 
-scenario, steps, out, *sets = sys.argv[1:]
+mode, scenario, steps, *sets = sys.argv[1:]
 flights = []
 for seconds in (1.0, None):
     cfg = quadwind.load(scenario, sets + ["simulation.duration=1"])
@@ -52,7 +52,7 @@ for seconds in (1.0, None):
 kernel = flight_kernel(flights[0][0])
 for cfg, args, log in flights:  # first calls and first touches of the logs, not counted
     kernel(*args, *sim.turbulence_rng(cfg), log)
-if out == "-":  # the run outside valgrind that fills the cache
+if mode == "warm":  # the run outside valgrind that fills the cache
     sys.exit(0)
 pid = str(os.getpid())
 
@@ -118,7 +118,7 @@ def count(src: Path | None, a, steps: int) -> tuple[dict, dict, float]:
             env["NUMBA_CACHE_DIR"] = str(Path(tmp) / "numba")
         out = Path(tmp) / "cg.out"
         # the kernels compiled (or loaded) outside valgrind first, which compiles slowly
-        warm = [sys.executable, "-c", _CHILD, a.scenario, str(steps), "-", *a.set]
+        warm = [sys.executable, "-c", _CHILD, "warm", a.scenario, str(steps), *a.set]
         w = subprocess.run(warm, env=env, capture_output=True, text=True)
         if w.returncode != 0:
             tail = " ".join(w.stderr.split()[-40:])
@@ -131,9 +131,9 @@ def count(src: Path | None, a, steps: int) -> tuple[dict, dict, float]:
             sys.executable,
             "-c",
             _CHILD,
+            "count",
             a.scenario,
             str(steps),
-            str(out),
             *a.set,
         ]
         p = subprocess.run(cmd, env=env, capture_output=True, text=True)
