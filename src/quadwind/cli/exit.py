@@ -1,15 +1,15 @@
 """Ending the ``quadwind`` process without the interpreter's teardown.
 
-A command that has loaded numba's compiled kernels leaves hundreds of thousands of objects
-(numba's type system, llvmlite's handles on LLVM modules) that Python's finalisation frees
-one by one before the process ends: 0.15 s after ``import numba`` alone and about 0.4 s
-after a ``quadwind run`` on the machine of docs/performance.md (``python
-bench/startup_profile.py``), a fifth of a warm run.  The operating system reclaims the
-memory anyway.  :func:`fast_exit` does what the interpreter's exit does that has an effect
-outside the process (the ``atexit`` handlers: logging, multiprocessing, ``weakref.finalize``,
-then the flush of the standard streams) and skips the rest with :func:`os._exit`.  Every
-file the commands write is closed before they return; when a thread that is not a daemon
-is still running, the exit is the interpreter's own, which waits for it.
+A command that has loaded numba's compiled kernels leaves many objects (numba's type
+system, llvmlite's handles on LLVM modules) that Python's finalisation frees one by one
+before the process ends: about 0.35 s of a warm ``quadwind run`` on the machine of
+docs/performance.md, a fifth of it (``python bench/startup_profile.py`` times both
+exits).  The operating system reclaims the memory anyway.  :func:`fast_exit` does what the
+interpreter's exit does that has an effect outside the process (the ``atexit`` handlers:
+logging, multiprocessing, ``weakref.finalize``, then the flush of the standard streams)
+and skips the rest with :func:`os._exit`.  Every file the commands write is closed before
+they return; when a thread that is not a daemon is still running, the exit is the
+interpreter's own, which waits for it.
 """
 
 from __future__ import annotations
