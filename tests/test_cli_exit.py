@@ -6,9 +6,12 @@ does, with its standard streams on pipes (block-buffered, so unflushed output wo
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
+
+from quadwind.cli import errors
 
 
 def child(code: str, *argv: str) -> subprocess.CompletedProcess:
@@ -68,3 +71,31 @@ def test_a_running_thread_is_waited_for(tmp_path):
     )
     assert p.returncode == 0, p.stderr
     assert done.read_text() == "yes"
+
+
+def test_a_reader_that_stops_reading_ends_the_command_quietly():
+    # the read end is closed before the child starts: its first flush of stdout fails
+    r, w = os.pipe()
+    os.close(r)
+    src = (
+        "import sys\nsys.argv = ['quadwind', 'scenario', 'list']\n"
+        "from quadwind.cli import entry\nentry()\n"
+    )
+    with os.fdopen(w, "wb") as out:
+        p = subprocess.run(
+            [sys.executable, "-c", src], stdout=out, stderr=subprocess.PIPE, text=True, timeout=300
+        )
+    assert p.returncode == 141, p.stderr
+    assert p.stderr == ""
+
+
+def test_a_broken_pipe_elsewhere_is_still_an_error(monkeypatch, capsys):
+    # stdout is a pipe whose reader is still there: the broken pipe was another one's
+    r, w = os.pipe()
+    with os.fdopen(w, "w") as out:
+        monkeypatch.setattr(sys, "stdout", out)
+        assert not errors.stdout_reader_gone()
+        assert errors.last_resort(BrokenPipeError(32, "Broken pipe")) == errors.EXIT_FAILED
+        os.close(r)
+        assert errors.stdout_reader_gone()
+    assert "error: Broken pipe" in capsys.readouterr().err
