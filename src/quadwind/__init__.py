@@ -12,39 +12,42 @@ an open set of models (controllers, paths, wind, turbulence, vehicles: one file 
 True
 """
 
+import importlib
+
 from .fingerprint import refresh_numba_cache
+from .version import __version__
 
 # before any kernel module is imported: numba would otherwise load machine code compiled
 # from an older version of a function that a cached kernel calls or inlines
 refresh_numba_cache()
 
-from .config import Config, ConfigError, builtin_names  # noqa: E402
-from .sim import Result, Status, load, simulate  # noqa: E402
-from .version import __version__  # noqa: E402
+# What each public name is imported from, on first use: ``import quadwind`` itself imports
+# neither NumPy nor numba, so that the ``quadwind`` script can hand a command to a running
+# ``quadwind serve`` (quadwind.cli.serve) in a few milliseconds.
+_PUBLIC = {
+    "Config": ".config",
+    "ConfigError": ".config",
+    "builtin_names": ".config",
+    "Result": ".sim",
+    "Status": ".sim",
+    "load": ".sim",
+    "simulate": ".sim",
+    "simulate_batch": ".runs.batch",
+    "read": ".tables",
+    "units": ".tables",
+}
 
-__all__ = [
-    "Config",
-    "ConfigError",
-    "Result",
-    "Status",
-    "builtin_names",
-    "load",
-    "simulate",
-    "simulate_batch",
-    "read",
-    "units",
-    "__version__",
-]
+__all__ = [*_PUBLIC, "__version__"]
 
 
 def __getattr__(name):
-    # the batch runner pulls in threads and metrics; import it when asked for
-    if name == "simulate_batch":
-        from .runs.batch import simulate_batch
+    where = _PUBLIC.get(name)
+    if where is None:
+        raise AttributeError(f"module 'quadwind' has no attribute {name!r}")
+    value = getattr(importlib.import_module(where, __name__), name)
+    globals()[name] = value
+    return value
 
-        return simulate_batch
-    if name in ("read", "units"):
-        from . import tables
 
-        return getattr(tables, name)
-    raise AttributeError(f"module 'quadwind' has no attribute {name!r}")
+def __dir__():
+    return sorted({*globals(), *_PUBLIC})

@@ -13,6 +13,7 @@ Two caches depend on more than a version string:
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 from functools import lru_cache
 from pathlib import Path
@@ -65,6 +66,22 @@ def cache_root() -> Path:
     return Path(base) / "quadwind"
 
 
+def _numba_version() -> str:
+    """numba's version, read from its files: ``import quadwind`` imports neither numba (0.2 s)
+    nor ``importlib.metadata`` (0.05 s), so that the script can hand a command to a server
+    (quadwind.cli.serve) at once."""
+    spec = importlib.util.find_spec("numba")
+    where = (spec.submodule_search_locations or [None])[0] if spec else None
+    if where is not None:
+        text = Path(where, "_version.py").read_text()  # versioneer's: the version and revision
+        for line in text.splitlines():
+            if line.strip().startswith('"version":'):
+                return line.split(":", 1)[1].strip().strip('",')
+    import numba  # an install without versioneer's file
+
+    return numba.__version__
+
+
 def refresh_numba_cache() -> None:
     """Drop the package's numba cache files if the jitted sources changed since written.
 
@@ -72,9 +89,7 @@ def refresh_numba_cache() -> None:
     alone.
     """
     try:
-        import numba
-
-        key = f"{jitted_fingerprint()} numba {numba.__version__}"
+        key = f"{jitted_fingerprint()} numba {_numba_version()}"
         stamp = PACKAGE / "kernels" / "__pycache__" / STAMP
         if stamp.is_file() and stamp.read_text() == key:
             return

@@ -25,19 +25,30 @@ def _busy_threads() -> bool:
     return any(t is not main and not t.daemon and t.is_alive() for t in threading.enumerate())
 
 
-def fast_exit(code) -> None:
-    """End the process with ``code`` (an int, None = 0, or a message = 1, as SystemExit)."""
+def exit_status(code) -> int:
+    """``code`` as the process's status: an int, None = 0, or a message (printed) = 1."""
     if code is None:
-        code = 0
-    elif not isinstance(code, int):
+        return 0
+    if not isinstance(code, int):
         print(code, file=sys.stderr)
-        code = 1
-    if _busy_threads():
-        raise SystemExit(code)
+        return 1
+    return code
+
+
+def run_exit_handlers() -> None:
+    """What the interpreter's exit does with an effect outside the process."""
     atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):  # a closed pipe (quadwind ... | head): nothing to flush to
             pass
+
+
+def fast_exit(code) -> None:
+    """End the process with ``code`` (an int, None = 0, or a message = 1, as SystemExit)."""
+    code = exit_status(code)
+    if _busy_threads():
+        raise SystemExit(code)
+    run_exit_handlers()
     os._exit(code)
