@@ -270,6 +270,28 @@ def child(cmd: list, env: dict | None = None) -> tuple[float, float, int, str]:
     return float(text[0]), int(text[1]) * 1024.0, int(text[2]), tail
 
 
+def start_server(qw: list) -> tuple[subprocess.Popen, dict]:
+    """Start ``quadwind serve`` in a socket folder of its own; (process, env of its clients)."""
+    d = Path(tempfile.mkdtemp(prefix="qwb", dir="/tmp"))
+    env = dict(os.environ, QUADWIND_SERVE_DIR=str(d / "sock"))
+    env.pop("QUADWIND_SERVER", None)
+    log = d / "server.log"
+    with open(log, "w") as f:
+        proc = subprocess.Popen([*qw, "serve", "--idle", "30"], env=env, stdout=f, stderr=f)
+    deadline = time.monotonic() + 600
+    while "serving at" not in log.read_text():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"quadwind serve did not start: {log.read_text()[-400:]}")
+        time.sleep(0.2)
+    return proc, env
+
+
+def stop_server(proc: subprocess.Popen, env: dict) -> None:
+    proc.terminate()
+    proc.wait(timeout=60)
+    shutil.rmtree(Path(env["QUADWIND_SERVE_DIR"]).parent, ignore_errors=True)
+
+
 def quadwind_cmd() -> list:
     """``python -m quadwind``: what the console script runs, from the package this
     interpreter imports (a ``PYTHONPATH`` at another tree included; the installed script
@@ -428,16 +450,24 @@ def bench_duration(rep: Report, K: int, quick: bool) -> None:
 def bench_cli(rep: Report, K: int, quick: bool, tmp: Path) -> None:
     say("CLI start-up")
     qw = quadwind_cmd()
-    walls, rss = [], []
+    walls, rss, served = [], [], []
+    # a server the user may have running must not serve the plain rows
+    direct = dict(os.environ, QUADWIND_SERVER="off")
     # the first call warms the OS file cache (and the numba cache, if it was cold)
-    child([*qw, "run", "paper-s1", "--out", str(tmp / "warm"), "--quiet", "--force"])
+    child([*qw, "run", "paper-s1", "--out", str(tmp / "warm"), "--quiet", "--force"], direct)
+    server, via = start_server(qw)
+    # alternately without and with the server: the VM's speed drifts within minutes
     for i in range(K):
-        w, r, rc, err = child([*qw, "run", "paper-s1", "--out", str(tmp / f"cli{i}"), "--quiet"])
-        if rc != 0:  # a failed run is no measurement: NaN, and the row says so
-            rep.notes.append(f"quadwind run exited {rc}: {err.strip()}")
-            w = r = math.nan
-        walls.append(w)
-        rss.append(r / MB)
+        for env, sink in ((direct, walls), (via, served)):
+            out = tmp / f"cli{i}-{len(sink)}-{env is via}"
+            w, r, rc, err = child([*qw, "run", "paper-s1", "--out", str(out), "--quiet"], env)
+            if rc != 0:  # a failed run is no measurement: NaN, and the row says so
+                rep.notes.append(f"quadwind run exited {rc}: {err.strip()}")
+                w = r = math.nan
+            sink.append(w)
+            if sink is walls:
+                rss.append(r / MB)
+    stop_server(server, via)
     rep.targets.append(
         Row(
             "`quadwind run paper-s1 --out DIR` end to end (warm numba cache)",
@@ -450,6 +480,16 @@ def bench_cli(rep: Report, K: int, quick: bool, tmp: Path) -> None:
     )
     rep.targets.append(
         Row("  peak RSS of that process (one 100-s run, full rate, Parquet)", "MB", rss, 300, "<=")
+    )
+    rep.targets.append(
+        Row(
+            "  the same, with `quadwind serve` running",
+            "s",
+            served,
+            TARGETS["cli_wall"],
+            "<=",
+            "the script hands the command to a fork of the warm server (quadwind.cli.serve)",
+        )
     )
     code = (
         "import quadwind; r = quadwind.simulate(quadwind.load('paper-s1')); "
@@ -957,6 +997,9 @@ def markdown_report(rep: Report, info: dict, argv: list, loads: tuple) -> str:
     return "\n".join(L)
 
 
+PARTS = ("single", "duration", "models", "cli", "cold", "batch", "peers")
+
+
 def main(argv: list | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -980,6 +1023,11 @@ def main(argv: list | None = None) -> int:
         action="store_true",
         help="skip the kernel rows of the other controllers and wind models",
     )
+    ap.add_argument(
+        "--only",
+        metavar="PARTS",
+        help=f"comma-separated parts to measure, of {','.join(PARTS)} (default: all)",
+    )
     ap.add_argument("--markdown", action="store_true", help="print Markdown tables")
     ap.add_argument("--save", metavar="FILE", help="also write the raw results as JSON")
     ap.add_argument("--load", metavar="FILE", help="print saved results; measure nothing")
@@ -994,21 +1042,27 @@ def main(argv: list | None = None) -> int:
     H = max(1, a.heavy_repeat)
     if K < 1:
         ap.error("--repeat must be >= 1")
+    parts = set(PARTS) if not a.only else set(a.only.split(","))
+    if not parts <= set(PARTS):
+        ap.error(f"--only {a.only}: each part must be one of {', '.join(PARTS)}")
 
     info = machine_info()
     before = load_avg()
     rep = Report()
     tmp = Path(tempfile.mkdtemp(prefix="quadwind-bench-"))
     try:
-        qw_sps = bench_single(rep, K, a.quick)
-        bench_duration(rep, K, a.quick)
-        if not a.no_models:
+        qw_sps = bench_single(rep, K, a.quick) if parts & {"single", "peers"} else None
+        if "duration" in parts:
+            bench_duration(rep, K, a.quick)
+        if "models" in parts and not a.no_models:
             bench_models(rep, K)
-        bench_cli(rep, K, a.quick, tmp)
-        if not (a.quick or a.no_cold):
+        if "cli" in parts:
+            bench_cli(rep, K, a.quick, tmp)
+        if "cold" in parts and not (a.quick or a.no_cold):
             bench_cold(rep, H, tmp)
-        bench_batch(rep, K, H, a.quick, tmp)
-        if not a.no_peers:
+        if "batch" in parts:
+            bench_batch(rep, K, H, a.quick, tmp)
+        if "peers" in parts and not a.no_peers:
             bench_oracle(rep, K, a.quick)
             bench_rotorpy(rep, H, a.quick, qw_sps)
     finally:

@@ -13,7 +13,7 @@ import shlex
 import sys
 
 from ..schema import ConfigError
-from . import commands
+from . import commands, serve
 from .errors import last_resort
 from .exit import fast_exit
 
@@ -153,6 +153,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     _add_plugin_args(p)
     p.set_defaults(func=commands.sweep)
+
+    p = sub.add_parser(
+        "serve",
+        help="keep a warm process that runs the next quadwind commands (about 0.3 s a run)",
+        description="Keep NumPy, numba and the kernels loaded; while this runs, quadwind "
+        "commands of the same code and environment run in a fork of it (quadwind.cli.serve). "
+        "QUADWIND_SERVER=off runs a command without it.",
+    )
+    p.add_argument(
+        "--idle", type=float, default=60.0, help="stop after this many minutes without a command"
+    )
+    p.add_argument("--stop", action="store_true", help="stop the running server")
+    p.set_defaults(func=commands.serve)
     return ap
 
 
@@ -173,9 +186,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The ``quadwind`` console script: :func:`main`, then :func:`~quadwind.cli.exit.fast_exit`."""
-    try:
-        code = main()
-    except SystemExit as exc:  # argparse's --help and its usage errors
-        code = exc.code
+    """The ``quadwind`` console script: :func:`main`, then :func:`~quadwind.cli.exit.fast_exit`.
+
+    While a ``quadwind serve`` of the same code and environment runs, the command runs in a
+    fork of it instead (:func:`quadwind.cli.serve.forward`).
+    """
+    code = serve.forward(sys.argv[1:])  # a running `quadwind serve` of this code, if any
+    if code is None:
+        try:
+            code = main()
+        except SystemExit as exc:  # argparse's --help and its usage errors
+            code = exc.code
     fast_exit(code)

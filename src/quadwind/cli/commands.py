@@ -303,3 +303,14 @@ def sweep(args, command: str) -> int:
         + (f"; summary {res.summary}" if res.summary else "")
     )
     return 0 if res.complete else 1
+
+
+def serve(args, command: str) -> int:
+    from .serve import serve as run_server
+    from .serve import stop
+
+    if args.stop:
+        return stop()
+    if not (args.idle > 0):
+        raise ConfigError(f"--idle {args.idle:g}: must be > 0 minutes")
+    return run_server(args.idle)

@@ -1,0 +1,192 @@
+"""``quadwind serve`` (quadwind.cli.serve): a served command is the command, run warm.
+
+Each test talks to a real server process through the ``quadwind`` script's own entry
+(``python -m quadwind``), in a socket folder of its own.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from quadwind.cli import serve as srv
+
+SHORT = ["--set", "simulation.duration=2"]
+
+
+def quadwind(*argv, env, cwd, **kw):
+    return subprocess.run(
+        [sys.executable, "-m", "quadwind", *argv],
+        env=env,
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        **kw,
+    )
+
+
+class Server:
+    def __init__(self):
+        # a short path: a Unix socket's name has a limit of about 100 characters
+        self.dir = Path(tempfile.mkdtemp(prefix="qws", dir="/tmp"))
+        self.env = dict(os.environ, QUADWIND_SERVE_DIR=str(self.dir / "sock"))
+        self.env.pop("QUADWIND_SERVER", None)
+        self.log = self.dir / "server.log"
+        with open(self.log, "w") as log:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "quadwind", "serve", "--idle", "30"],
+                env=self.env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+            )
+        deadline = time.monotonic() + 600  # the first flight may compile the kernel
+        while "serving at" not in self.log.read_text():
+            assert self.proc.poll() is None, self.log.read_text()
+            assert time.monotonic() < deadline, "the server did not start"
+            time.sleep(0.2)
+
+    def served(self) -> list[str]:
+        return [ln for ln in self.log.read_text().splitlines() if "] quadwind " in ln]
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            self.proc.wait(timeout=60)
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def server():
+    s = Server()
+    yield s
+    s.close()
+
+
+def _bits(d: Path) -> dict:
+    t = pq.read_table(d / "timeseries.parquet")
+    return {c: t[c].to_numpy().view(np.int64) for c in t.column_names}
+
+
+def test_a_served_run_has_the_bits_of_a_direct_one(server, tmp_path):
+    before = len(server.served())
+    private = {"preexec_fn": lambda: os.umask(0o077)}  # the server's is 0o022
+    argv = ("run", "paper-s1", *SHORT, "--quiet", "--out")
+    a = quadwind(*argv, "a", env=server.env, cwd=tmp_path, **private)
+    assert a.returncode == 0, a.stderr
+    assert len(server.served()) == before + 1  # it was the server's child that flew it
+    direct = dict(server.env, QUADWIND_SERVER="off")
+    b = quadwind(*argv, "b", env=direct, cwd=tmp_path, **private)
+    assert b.returncode == 0, b.stderr
+    assert len(server.served()) == before + 1
+    ba, bb = _bits(tmp_path / "a"), _bits(tmp_path / "b")
+    assert ba.keys() == bb.keys() and len(ba["x"]) == 2001
+    for c in ba:
+        np.testing.assert_array_equal(ba[c], bb[c], err_msg=c)
+    # written in the caller's working directory, with the caller's umask
+    assert (tmp_path / "a" / "meta.json").stat().st_mode & 0o777 == 0o600
+
+
+def test_statuses_streams_and_refusals_pass_through(server, tmp_path):
+    before = len(server.served())
+    bad = quadwind(
+        "run", "paper-s1", "--set", "simulation.dt=-1", "--out", "x", env=server.env, cwd=tmp_path
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.count("\n") == 1 and "simulation.dt" in bad.stderr
+    assert not (tmp_path / "x").exists()
+    pd = quadwind(
+        "run",
+        "paper-s1",
+        "--set",
+        "controller.kind=pd",
+        "--out",
+        "pd",
+        env=server.env,
+        cwd=tmp_path,
+    )
+    assert pd.returncode == 3 and "diverged at t = 0.7" in pd.stderr
+    assert (tmp_path / "pd" / "timeseries.parquet").is_file()  # the data is kept
+    listed = quadwind("scenario", "list", env=server.env, cwd=tmp_path)
+    assert listed.returncode == 0 and "paper-s1 " in listed.stdout
+    assert len(server.served()) == before + 3
+
+
+def test_another_environment_runs_without_the_server(server, tmp_path):
+    before = len(server.served())
+    other = dict(server.env, NUMBA_BOUNDSCHECK="0")  # numba reads its settings at import
+    p = quadwind("scenario", "list", env=other, cwd=tmp_path)
+    assert p.returncode == 0 and "paper-s1 " in p.stdout
+    assert len(server.served()) == before
+    assert srv.key(other) != srv.key(server.env)
+    assert srv.key(dict(server.env, QUADWIND_TRACEBACK="1")) == srv.key(server.env)
+
+
+def test_ctrl_c_reaches_the_served_command(server, tmp_path):
+    before = len(server.served())
+    p = subprocess.Popen(
+        [sys.executable, "-m", "quadwind", "batch", "paper-s1", "--runs", "2000", "--out", "mc"],
+        env=server.env,
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while len(server.served()) == before:
+        assert time.monotonic() < deadline and p.poll() is None
+        time.sleep(0.1)
+    time.sleep(1.0)  # flying
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    child = int(server.served()[-1].split("[", 1)[1].split("]", 1)[0])
+    time.sleep(1.5)  # the server reaps its children once a second
+    assert not Path(f"/proc/{child}").exists()
+
+
+def test_a_source_edit_changes_the_socket(monkeypatch, tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "model.py").write_text("K = 1.0\n")
+    monkeypatch.setattr(srv, "PACKAGE", pkg)
+    first = srv.key({})
+    (pkg / "model.py").write_text("K = 2.0\n")  # same length, other bytes
+    assert srv.key({}) != first
+
+
+def test_stop_and_a_second_server(tmp_path):
+    s = Server()
+    try:
+        again = quadwind("serve", env=s.env, cwd=tmp_path)
+        assert again.returncode == 2 and again.stderr.count("\n") == 1
+        assert "already serves" in again.stderr
+        sock = Path(s.env["QUADWIND_SERVE_DIR"])
+        assert len(list(sock.glob("*.sock"))) == 1
+        stop = quadwind("serve", "--stop", env=s.env, cwd=tmp_path)
+        assert stop.returncode == 0, stop.stderr
+        assert s.proc.wait(timeout=60) == 0
+        assert not list(sock.glob("*.sock"))  # its socket is gone
+        p = quadwind("scenario", "list", env=s.env, cwd=tmp_path)  # and commands run as before
+        assert p.returncode == 0 and "paper-s1 " in p.stdout
+        assert quadwind("serve", "--stop", env=s.env, cwd=tmp_path).returncode == 1
+    finally:
+        s.close()
+
+
+def test_import_quadwind_loads_neither_numpy_nor_numba():
+    # what lets the script reach a server in milliseconds
+    code = "import sys, quadwind.cli; print('numpy' in sys.modules, 'numba' in sys.modules)"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.stdout.split() == ["False", "False"], p.stderr
