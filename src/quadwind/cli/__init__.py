@@ -8,17 +8,19 @@ its data, prints when and why, and exits with status 3.
 
 from __future__ import annotations
 
-import argparse
-import shlex
 import sys
+from typing import TYPE_CHECKING
 
-from ..schema import ConfigError
-from . import commands, serve
-from .errors import last_resort
+from . import serve
+from .errors import EXIT_INPUT, last_resort
 from .exit import fast_exit
 
-EXIT_INPUT = 2
-EXIT_DIVERGED = commands.EXIT_DIVERGED
+if TYPE_CHECKING:
+    import argparse
+
+# argparse, the commands and the config's checks are imported when a command is parsed, not
+# when the script starts: a command that a running `quadwind serve` takes (cli.serve) needs
+# none of them in this process
 
 
 def _add_plugin_args(p: argparse.ArgumentParser) -> None:
@@ -55,6 +57,10 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    import argparse
+
+    from . import commands
+
     ap = argparse.ArgumentParser(
         prog="quadwind",
         description="Multirotor flight in realistic wind (Bae & Kang 2025 reproduction).",
@@ -170,6 +176,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import shlex
+
+    from ..schema import ConfigError
+
     ap = build_parser()
     args = ap.parse_args(argv)
     command = shlex.join(["quadwind", *(sys.argv[1:] if argv is None else argv)])

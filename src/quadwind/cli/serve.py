@@ -42,7 +42,6 @@ import time
 from pathlib import Path
 
 from ..fingerprint import PACKAGE
-from ..schema import ConfigError
 from .exit import exit_status, run_exit_handlers
 
 # settings numba and Python read once, when they start: a server started under others
@@ -290,6 +289,8 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
 
 
 def _prepare_dir(d: Path) -> None:
+    from ..schema import ConfigError
+
     d.mkdir(mode=0o700, parents=True, exist_ok=True)
     if not _private(d):
         raise ConfigError(
@@ -300,6 +301,8 @@ def _prepare_dir(d: Path) -> None:
 
 def serve(idle_minutes: float = 60.0, stream=None) -> int:
     """Serve commands until stopped, idle for ``idle_minutes``, or the sources change."""
+    from ..schema import ConfigError
+
     out = stream or sys.stderr
     if not POSIX:
         raise ConfigError("serve: needs fork and Unix sockets that pass descriptors (POSIX)")
