@@ -182,3 +182,21 @@ def test_batch_output_carries_its_provenance_and_reruns_from_it(tmp_path):
     a, b = pq.read_table(out / "runs.parquet"), pq.read_table(again / "runs.parquet")
     for c in ("seed", "vehicle.mass", "rms_pos_after20", "peak_rotor", "final_pos_err"):
         assert np.array_equal(a.column(c).to_numpy(), b.column(c).to_numpy())
+
+
+def test_a_batch_whose_every_run_diverges_exits_3_and_says_when_and_why(tmp_path, capsys):
+    from quadwind.cli import main
+
+    out = tmp_path / "mc"
+    sets = ["--set", "simulation.duration=1", "--set", "rsmc.lambda_a=1e6"]
+    assert (
+        main(["batch", "paper-s1", "--runs", "3", *sets, "--out", str(out), "--no-progress"]) == 3
+    )
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("quadwind: 3 diverged (body rate exceeded")
+    assert "the earliest at t = " in err[0] and "in run " in err[0]
+    assert (out / "runs.parquet").is_file()  # the data is kept
+    ok = tmp_path / "ok"
+    argv = ["batch", "paper-s1", "--runs", "2", "--set", "simulation.duration=1", "--out", str(ok)]
+    assert main([*argv, "--no-progress"]) == 0
+    assert capsys.readouterr().err == ""

@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -110,6 +111,57 @@ def test_compare_never_writes_into_a_users_folder(runs, tmp_path):
     out = tmp_path / "c"
     assert main(["compare", str(a), str(b), "--out", str(out)]) == 0
     assert main(["compare", str(b), str(a), "--out", str(out)]) == 0
+
+
+def test_plot_never_writes_over_a_users_files(runs, tmp_path, capsys):
+    _, a, _ = runs
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "path.png").write_text("my figure")
+    assert main(["plot", str(a), "--out", str(mine)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err and "--force" not in err  # plot has none
+    assert sorted(p.name for p in mine.iterdir()) == ["path.png"]
+    assert (mine / "path.png").read_text() == "my figure"
+    # the default folder, DIR/figures, is refused the same way when the user's files are in it
+    run = tmp_path / "run"
+    shutil.copytree(a, run, ignore=shutil.ignore_patterns("figures"))
+    (run / "figures").mkdir()
+    (run / "figures" / "path.png").write_text("my figure")
+    assert main(["plot", str(run)]) == 2
+    assert (run / "figures" / "path.png").read_text() == "my figure"
+    # a folder plot wrote it writes again
+    out = tmp_path / "figs"
+    assert main(["plot", str(a), "--out", str(out)]) == 0
+    assert main(["plot", str(a), "--out", str(out)]) == 0
+    assert _png_has_content(out / "path.png")
+
+
+@pytest.mark.parametrize("damage", ["meta", "parquet", "csv"])
+def test_a_damaged_run_folder_is_one_line_and_nothing_is_written(runs, tmp_path, capsys, damage):
+    _, a, b = runs
+    run = tmp_path / "run"
+    shutil.copytree(a, run, ignore=shutil.ignore_patterns("figures"))
+    if damage == "meta":
+        (run / "meta.json").write_text("{bad")
+        named = "meta.json"
+    elif damage == "parquet":
+        (run / "timeseries.parquet").write_bytes(b"")
+        named = "timeseries.parquet"
+    else:
+        (run / "timeseries.parquet").unlink()
+        (run / "timeseries.csv").write_text("garbage\n1\n")
+        named = "timeseries.csv"
+    capsys.readouterr()
+    for argv in (
+        ["plot", str(run), "--out", str(tmp_path / "p")],
+        ["compare", str(run), str(b), "--out", str(tmp_path / "c")],
+        ["animate", str(run), "--out", str(tmp_path / "a.gif")],
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and named in err and "internal error" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
 def test_compare_needs_two_runs_and_writes_nothing_otherwise(runs, tmp_path):

@@ -149,6 +149,8 @@ def plot(args, command: str) -> int:
     from ..runs.look import is_run_dir, plot_run
 
     d = Path(args.dir)
+    if not d.is_dir():
+        raise ConfigError(f"{d}: no such folder (a run folder or a reproduce folder)")
     if is_run_dir(d):
         figs = plot_run(d, args.out)
         where = args.out or d / "figures"
@@ -273,12 +275,31 @@ def batch(args, command: str) -> int:
     )
     bar.close()
     write_batch(args.out, cfg, res, force=args.force, command=command)
-    n_bad = int(np.sum(res.metrics["status"] != "ok"))
+    bad = np.flatnonzero(res.metrics["status"] != "ok")
     print(
         f"{args.runs} runs in {res.wall_time:.2f} s ({args.runs / res.wall_time:.1f} runs/s), "
-        f"{n_bad} not ok -> {args.out}/runs.parquet"
+        f"{len(bad)} not ok -> {args.out}/runs.parquet"
     )
-    return 0
+    if len(bad):
+        print(f"quadwind: {not_ok_summary(res.metrics, bad)}", file=sys.stderr)
+    # a batch none of whose flights finished diverged as a whole; some not ok is a result
+    return EXIT_DIVERGED if len(bad) == args.runs else 0
+
+
+def not_ok_summary(m: dict, bad) -> str:
+    """One line: how many runs ended how, and when and why the first of each kind did."""
+    kinds: dict = {}
+    for i in bad:
+        kinds.setdefault((str(m["status"][i]), str(m["reason"][i])), []).append(int(i))
+    parts = []
+    for (state, reason), runs in sorted(kinds.items(), key=lambda kv: -len(kv[1])):
+        if state == "diverged":
+            first = min(runs, key=lambda i: m["diverged_at"][i])
+            which = f"the earliest at t = {m['diverged_at'][first]:.4f} s, in run"
+        else:
+            first, which = runs[0], "the first in run"
+        parts.append(f"{len(runs)} {state} ({reason}; {which} {m['run'][first]})")
+    return "; ".join(parts)
 
 
 def sweep(args, command: str) -> int:

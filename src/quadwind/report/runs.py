@@ -165,6 +165,11 @@ STANDARD = (
 )
 
 
+def is_figure_file(rel: str) -> bool:
+    """Whether ``rel`` (a path in a figures folder) is a file :func:`standard_figures` writes."""
+    return rel in {f"{name}.{ext}" for name, _ in STANDARD for ext in ("png", "svg")}
+
+
 def figures(runs: dict, title: str) -> dict:
     """The standard figures of ``runs``: ``{name: matplotlib Figure}`` (a calm run has no wind)."""
     made = {}

@@ -18,6 +18,8 @@ from ..optional import require
 from ..schema import ConfigError
 
 COMPARE_METRICS = ("status", *HEADLINE)
+# what every figure reads: a table without them is not a run's log
+CORE_COLUMNS = ("t", "x", "y", "z", "x_d", "y_d", "z_d")
 
 
 def is_run_dir(d: Path) -> bool:
@@ -38,18 +40,42 @@ def read_run(d) -> tuple[dict, dict]:
     if (d / "timeseries.parquet").is_file():
         from ..report.figures import read_columns
 
-        cols = read_columns(d / "timeseries.parquet")
+        f = d / "timeseries.parquet"
+        try:
+            cols = read_columns(f)
+        except (OSError, ValueError) as exc:  # pyarrow's ArrowInvalid is a ValueError
+            raise _damaged(f, exc) from None
     else:
-        raw = np.genfromtxt(d / "timeseries.csv", delimiter=",", names=True)
-        cols = {n: np.asarray(raw[n], float) for n in raw.dtype.names}
+        f = d / "timeseries.csv"
+        try:
+            raw = np.genfromtxt(f, delimiter=",", names=True)
+            cols = {n: np.asarray(raw[n], float) for n in raw.dtype.names or ()}
+        except (OSError, ValueError) as exc:
+            raise _damaged(f, exc) from None
+    missing = [c for c in CORE_COLUMNS if c not in cols]
+    if missing:
+        raise _damaged(f, f"no column {', '.join(missing[:3])}")
     meta = {}
     if (d / "meta.json").is_file():
-        meta = json.loads((d / "meta.json").read_text())
+        try:
+            meta = json.loads((d / "meta.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise _damaged(d / "meta.json", exc) from None
+        if not isinstance(meta, dict):
+            raise _damaged(d / "meta.json", "not a JSON object")
     st = meta.get("status", "ok")
     cols["_status"] = (
         st if st == "ok" else f"diverged at t = {meta.get('diverged_at', math.nan):.2f} s"
     )
     return cols, meta
+
+
+def _damaged(f: Path, why) -> ConfigError:
+    msg = " ".join(str(why).split())[:160]
+    return ConfigError(
+        f"{f}: cannot be read ({msg}); the run folder is damaged: fly the run again "
+        "(its config.toml repeats it)"
+    )
 
 
 def run_metrics(d: Path) -> dict:
@@ -85,13 +111,33 @@ def _labels(dirs) -> list[str]:
 def plot_run(d, out=None) -> list[Path]:
     """The standard figures of one run into ``out`` (default ``DIR/figures``)."""
     require("matplotlib", "plot")
+    from .. import outdir
     from ..report import runs as run_figures
 
     d = Path(d)
     cols, meta = read_run(d)
-    out = Path(out) if out else d / "figures"
-    title = _title(d, meta)
-    return run_figures.standard_figures({d.name: cols}, title, out)
+    out, foreign = claim(out or d / "figures", "figures", run_figures.is_figure_file)
+    made = run_figures.standard_figures({d.name: cols}, _title(d, meta), out)
+    outdir.finish_dir(out, "figures", foreign)
+    return made
+
+
+def claim(out, kind: str, ours) -> tuple[Path, set[str]]:
+    """Check and claim the folder of ``plot`` or ``compare``: new, or written by quadwind.
+
+    These commands have no ``--force``: a folder that holds files quadwind did not write is
+    refused, and a file of the user's is never overwritten.
+    """
+    from .. import outdir
+
+    p = outdir.check_target(out)
+    if p.is_dir() and any(p.iterdir()) and outdir.marker_data(p) is None:
+        raise ConfigError(
+            f"--out {p}: exists, is not empty and was not written by quadwind; give a new "
+            "folder (files quadwind did not write are never overwritten)"
+        )
+    p, foreign, _ = outdir.open_dir(p, kind, False, ours=ours)
+    return p, foreign
 
 
 def compare_table(dirs, labels=None) -> str:
@@ -127,7 +173,7 @@ def compare_runs(dirs, out) -> tuple[list[Path], str]:
     runs = {lab: read_run(d)[0] for lab, d in zip(labels, dirs, strict=True)}
     table = compare_table(dirs, labels)  # every folder is read before anything is written
     # a folder of the user's is never written into (nor its compare.md overwritten)
-    out, foreign, _ = outdir.open_dir(out, "compare", False, ours=_is_compare_file)
+    out, foreign = claim(out, "compare", _is_compare_file)
     made = []
     title = "compare: " + ", ".join(labels)
     for name, draw in (
