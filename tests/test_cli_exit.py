@@ -47,6 +47,14 @@ def test_exit_status_is_the_commands():
     assert bad.stderr.count("\n") == 1 and "simulation.dt" in bad.stderr
     usage = child(code, "no-such-command")
     assert usage.returncode == 2 and "invalid choice" in usage.stderr
+    assert usage.stderr.count("\n") == 1  # one line, like every refusal
+    for argv, says in (
+        (("batch", "paper-s1", "--runs", "abc", "--out", "x"), "--runs: invalid int value"),
+        (("run", "paper-s1"), "required: --out"),
+    ):
+        p = child(code, *argv)
+        assert p.returncode == 2 and p.stderr.count("\n") == 1 and says in p.stderr, p.stderr
+        assert f"quadwind {argv[0]} --help" in p.stderr
     helped = child(code, "--help")
     assert helped.returncode == 0 and helped.stdout.startswith("usage: quadwind")
 

@@ -61,7 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     from . import commands
 
-    ap = argparse.ArgumentParser(
+    class Parser(argparse.ArgumentParser):
+        # a usage error is one line, like every other refusal; --help has the usage
+        def error(self, message):
+            self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see: {self.prog} --help)\n")
+
+    ap = Parser(
         prog="quadwind",
         description="Multirotor flight in realistic wind (Bae & Kang 2025 reproduction).",
     )
