@@ -164,6 +164,15 @@ def test_a_damaged_run_folder_is_one_line_and_nothing_is_written(runs, tmp_path,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
+def test_animate_refuses_a_target_it_cannot_write_before_drawing(runs, tmp_path, capsys):
+    _, a, _ = runs
+    (tmp_path / "afile").write_text("mine")
+    assert main(["animate", str(a), "--out", str(tmp_path / "afile" / "a.gif")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is a file, not a directory" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
 def test_compare_needs_two_runs_and_writes_nothing_otherwise(runs, tmp_path):
     _, a, _ = runs
     assert main(["compare", str(a), "--out", str(tmp_path / "c")]) == 2

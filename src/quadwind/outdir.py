@@ -134,14 +134,7 @@ def check_target(out, what: str = "--out") -> Path:
         out = out.resolve()
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{what} {out}: exists and is not a directory")
-    parent = out.absolute().parent
-    anc = parent
-    while not anc.exists():
-        if anc.is_symlink():
-            raise ConfigError(f"{what} {out}: {anc} is a dangling symlink")
-        anc = anc.parent
-    if not anc.is_dir():
-        raise ConfigError(f"{what} {out}: {anc} is a file, not a directory")
+    anc = nearest_dir(out, what)
     for part in out.absolute().relative_to(anc).parts:
         if len(part.encode()) > _name_max(anc):
             raise ConfigError(f"{what} {out}: the name {part[:20]}... is too long")
@@ -150,18 +143,35 @@ def check_target(out, what: str = "--out") -> Path:
             f"{what} {out}: the name is too long ({len(out.name.encode())} bytes; at most "
             f"{_name_max(anc) - _TMP_EXTRA})"
         )
-    probe_dir = out if out.is_dir() else anc
+    probe_write(out if out.is_dir() else anc, out, what)
+    return out
+
+
+def nearest_dir(out: Path, what: str = "--out") -> Path:
+    """The nearest existing ancestor of ``out``, which must be a directory."""
+    anc = Path(out).absolute().parent
+    while not anc.exists():
+        if anc.is_symlink():
+            raise ConfigError(f"{what} {out}: {anc} is a dangling symlink")
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ConfigError(f"{what} {out}: {anc} is a file, not a directory")
+    return anc
+
+
+def probe_write(d: Path, out, what: str = "--out") -> None:
+    """Refuse ``out`` unless a file can be created in directory ``d``."""
+    probe = d / f".tmp-{os.getpid()}-probe"
     try:  # the only reliable test: os.access ignores read-only mounts for root
-        fd = os.open(probe_dir / f".tmp-{os.getpid()}-probe", os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        fd = os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         os.close(fd)
-        os.unlink(probe_dir / f".tmp-{os.getpid()}-probe")
+        os.unlink(probe)
     except FileExistsError:
         pass
     except OSError as exc:
         raise ConfigError(
-            f"{what} {out}: cannot write in {probe_dir} ({os.strerror(exc.errno or 0)})"
+            f"{what} {out}: cannot write in {d} ({os.strerror(exc.errno or 0)})"
         ) from None
-    return out
 
 
 def check_owned(out: Path, force: bool, what: str = "--out") -> None:

@@ -194,6 +194,7 @@ def _is_compare_file(rel: str) -> bool:
 
 def check_animation_target(path) -> Path:
     """Refuse an animation file name quadwind cannot write, before any work."""
+    from .. import outdir
     from ..report.animate import FORMATS
 
     p = Path(path)
@@ -203,6 +204,7 @@ def check_animation_target(path) -> Path:
         raise ConfigError(
             f"--out {p}: is a folder; give a file name ending in {', '.join(FORMATS)}"
         )
+    outdir.probe_write(outdir.nearest_dir(p), p)  # before the run is read and drawn
     if p.suffix == ".mp4":
         require("matplotlib", "plot")
         from matplotlib import animation
