@@ -92,6 +92,53 @@ def test_out_that_is_a_file_is_refused_and_kept(tmp_path, capsys):
     assert not list(tmp_path.glob(".taken.tmp-*"))
 
 
+def refuse(args, tmp_path, capsys, *words):
+    """``quadwind args --out tmp/run``: exit 2, one line naming ``words``, nothing written."""
+    out = tmp_path / "run"
+    rc = main([*args, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert err.startswith("quadwind: error: ") and err.count("\n") == 1, err
+    for w in words:
+        assert w in err, (w, err)
+    assert_nothing_written(out)
+    return err
+
+
+# a section that is not a table, under an override that must set a key inside it
+NOT_A_TABLE = {
+    "int": ("simulation = 5\n", ["--seed", "3"], ["[simulation]", "5"]),
+    "list": ("simulation = [1, 2]\n", ["--seed", "3"], ["[simulation]", "[1, 2]"]),
+    "string": ('simulation = "x"\n', ["--set", "simulation.duration=1"], ["[simulation]", "'x'"]),
+    "array of tables": ("[[simulation]]\nduration = 2\n", ["--seed", "3"], ["[simulation]"]),
+    "sub-table": (
+        "[controller]\nmodel = 5\n",
+        ["--set", "controller.model.mass=100"],
+        ["[controller.model]", "5"],
+    ),
+    "parent of a sub-table": (
+        "controller = 5\n",
+        ["--set", "controller.model.mass=100"],
+        ["[controller]", "5"],
+    ),
+    "dispersions": (
+        "dispersions = 5\n",
+        ["--set", "dispersions.vehicle.mass={normal = [1.0, 0.1]}"],
+        ["[dispersions]", "5"],
+    ),
+}
+COMMANDS = {"run": ["run"], "batch": ["batch", "--runs", "2"], "wind": ["wind"]}
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+@pytest.mark.parametrize("case", list(NOT_A_TABLE))
+def test_an_override_into_a_section_that_is_not_a_table(case, command, tmp_path, capsys):
+    text, extra, words = NOT_A_TABLE[case]
+    src = write(tmp_path, "bad.toml", text)
+    err = refuse([*COMMANDS[command], src, *extra], tmp_path, capsys, *words, "must be a table")
+    assert "internal error" not in err
+
+
 def console_script() -> str:
     exe = Path(sys.executable).with_name("quadwind")
     if exe.exists():

@@ -197,16 +197,25 @@ def set_dotted(data: dict, dotted: str, value: Any) -> None:
     """Set ``dotted`` (a config key, or ``dispersions.section.key``) in parsed data."""
     sec, _, rest = dotted.partition(".")
     if sec == "dispersions" and rest:
-        data.setdefault("dispersions", {})[rest] = value
+        _subtable(data, "dispersions", "dispersions")[rest] = value
         return
     if dotted in EVENTS:  # a whole list of events, e.g. --set 'faults=[{rotor=1, time=30}]'
         data[dotted] = value
         return
     key = resolve_key(dotted)
     tbl = data
-    for part in key.path[:-1]:
-        tbl = tbl.setdefault(part, {})
+    for i, part in enumerate(key.path[:-1]):
+        tbl = _subtable(tbl, part, ".".join(key.path[: i + 1]))
     tbl[key.path[-1]] = value
+
+
+def _subtable(tbl: dict, part: str, name: str) -> dict:
+    # the file may hold a non-table where the key needs one (simulation = 5): refuse it with
+    # the message the section check gives without --set, not a TypeError from assigning into it
+    sub = tbl.setdefault(part, {})
+    if not isinstance(sub, dict):
+        raise ConfigError(f"[{name}] must be a table, got {sub!r}")
+    return sub
 
 
 def with_values(cfg: Config, values: dict) -> Config:
