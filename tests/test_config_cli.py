@@ -139,6 +139,27 @@ def test_an_override_into_a_section_that_is_not_a_table(case, command, tmp_path,
     assert "internal error" not in err
 
 
+@pytest.mark.parametrize(
+    ("size", "words"),
+    [
+        ("0.5", ["at least 1 byte"]),  # rounded to 0 bytes, it divided by zero
+        ("0.9B", ["at least 1 byte"]),
+        ("0", ["at least 1 byte"]),
+        ("99999999999999999999T", ["too large", "4194304T"]),
+        ("1" * 400, ["too large"]),  # overflows the float to inf
+    ],
+)
+def test_max_memory_below_a_byte_or_too_large(size, words, tmp_path, capsys):
+    refuse(
+        ["run", "hover", *SHORT, "--max-memory", size],
+        tmp_path,
+        capsys,
+        "--max-memory",
+        size,
+        *words,
+    )
+
+
 def console_script() -> str:
     exe = Path(sys.executable).with_name("quadwind")
     if exe.exists():

@@ -18,6 +18,7 @@ from .schema import ConfigError
 #: Fraction of the available memory one command may plan to use.
 SHARE = 0.8
 _UNITS = {"": 1, "B": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+_MAX_SIZE = 2**62
 
 
 def available() -> int | None:
@@ -40,8 +41,14 @@ def parse_size(text: str, what: str = "--max-memory") -> int:
     if not m:
         raise ConfigError(f"{what} {text}: must be a size like 512M, 2G or a number of bytes")
     n = float(m.group(1)) * _UNITS[m.group(2).upper()]
-    if not 0 < n < 2**62:
-        raise ConfigError(f"{what} {text}: must be > 0")
+    # the limit is whole bytes: a fraction of one rounds to a limit of 0, which nothing fits
+    if n < 1:
+        raise ConfigError(f"{what} {text}: must be at least 1 byte (e.g. 512M, 2G)")
+    # a float that overflowed (400 digits) is inf; byte counts stay well inside an int64
+    if not n < _MAX_SIZE:
+        raise ConfigError(
+            f"{what} {text}: too large; must be less than {_MAX_SIZE // _UNITS['T']}T (2**62 bytes)"
+        )
     return int(n)
 
 
