@@ -160,6 +160,36 @@ def test_max_memory_below_a_byte_or_too_large(size, words, tmp_path, capsys):
     )
 
 
+def test_a_config_path_that_is_a_directory(tmp_path, capsys):
+    d = tmp_path / "cfg" / "dir.toml"
+    d.mkdir(parents=True)
+    refuse(["run", str(d)], tmp_path, capsys, str(d), "is a directory, not a file")
+
+
+def test_a_plugin_path_that_is_a_directory(tmp_path, capsys):
+    d = tmp_path / "pl"
+    d.mkdir()
+    refuse(["run", "hover", *SHORT, "--plugin", str(d)], tmp_path, capsys, str(d), "is a directory")
+
+
+EMPTY_OUT = {
+    "run": ["run", "paper-s1", *SHORT],
+    "batch": ["batch", "--runs", "2", "paper-s1", *SHORT],
+    "wind": ["wind", "paper-s1", *SHORT],
+    "reproduce": ["reproduce", "--quick"],
+}
+
+
+@pytest.mark.parametrize("command", list(EMPTY_OUT))
+def test_an_empty_out_is_refused_as_empty(command, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc = main([*EMPTY_OUT[command], "--out", ""])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert err == "quadwind: error: --out '': an empty path; name a new directory\n"
+    assert list(tmp_path.iterdir()) == []
+
+
 def console_script() -> str:
     exe = Path(sys.executable).with_name("quadwind")
     if exe.exists():

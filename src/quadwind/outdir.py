@@ -122,6 +122,8 @@ def check_target(out, what: str = "--out") -> Path:
     dangling one is refused.  Nothing is created: the nearest existing ancestor must be a
     writable directory.
     """
+    if not os.fspath(out):  # Path("") is ".", the working directory: say what was given
+        raise ConfigError(f"{what} '': an empty path; name a new directory")
     out = Path(out)
     why = _dangerous(out)
     if why:

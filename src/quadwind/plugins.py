@@ -81,6 +81,8 @@ def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
 def load_file(path) -> types.ModuleType:
     """Load (once) the plug-in file ``path`` and return its module; errors are one line."""
     p = Path(path).expanduser()
+    if p.is_dir():
+        raise ConfigError(f"plug-in {path}: is a directory, not a file; a plug-in is one .py file")
     if not p.is_file():
         raise ConfigError(f"plug-in {path}: no such file")
     p = p.resolve()

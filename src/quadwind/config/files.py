@@ -63,6 +63,10 @@ def load_data(source: str, _depth: int = 0) -> dict:
     p = Path(source)
     # a path only if it says so: a folder named like a built-in (e.g. --out hover) must not hide it
     if p.suffix == ".toml" or p.is_file():
+        if p.is_dir():
+            raise ConfigError(
+                f"{source}: is a directory, not a file; give a TOML file or a built-in scenario id"
+            )
         if not p.is_file():
             raise ConfigError(f"{source}: no such file")
         data = _parse_toml(read_text(p), str(p))

@@ -232,7 +232,7 @@ def write_wind(
         meta["model_sigma_rms"] = dict(
             zip(("u", "v", "w"), map(float, np.sqrt((sig**2).mean(axis=0))), strict=True)
         )
-    with atomic_dir(Path(out), force) as tmp:
+    with atomic_dir(out, force) as tmp:
         tmeta = {k: meta[k] for k in ("scenario", "seed", "height", "dt", "config_hash")}
         units = {c[0]: c[1] for c in cols}
         docs = {c[0]: c[2] for c in cols}

@@ -136,7 +136,6 @@ def reproduce(out, quick=False, seed=1, jobs=0, force=False, progress=True) -> d
     """Run the study into ``out``; return a summary dict (paths, claims, counts)."""
     from ..progress import Progress
 
-    out = Path(out)
     if seed < 0:
         raise ConfigError(f"--seed {seed}: must be >= 0")
     if jobs < 0:
