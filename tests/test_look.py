@@ -171,6 +171,9 @@ def test_animate_refuses_a_target_it_cannot_write_before_drawing(runs, tmp_path,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "is a file, not a directory" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+    for argv in (["animate", str(a), "--out", ""], ["plot", str(a), "--out", ""]):
+        assert main(argv) == 2
+        assert "--out '': an empty path" in capsys.readouterr().err
 
 
 def test_compare_needs_two_runs_and_writes_nothing_otherwise(runs, tmp_path):

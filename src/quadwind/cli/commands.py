@@ -155,7 +155,7 @@ def plot(args, command: str) -> int:
         figs = plot_run(d, args.out)
         where = args.out or d / "figures"
     else:
-        if args.out:
+        if args.out is not None:
             raise ConfigError(f"--out {args.out}: only for a run folder; {d} is not one")
         from ..runs.reproduce import replot
 

@@ -116,7 +116,8 @@ def plot_run(d, out=None) -> list[Path]:
 
     d = Path(d)
     cols, meta = read_run(d)
-    out, foreign = claim(out or d / "figures", "figures", run_figures.is_figure_file)
+    out = d / "figures" if out is None else out  # "" is refused, not the default
+    out, foreign = claim(out, "figures", run_figures.is_figure_file)
     made = run_figures.standard_figures({d.name: cols}, _title(d, meta), out)
     outdir.finish_dir(out, "figures", foreign)
     return made
@@ -197,6 +198,8 @@ def check_animation_target(path) -> Path:
     from .. import outdir
     from ..report.animate import FORMATS
 
+    if str(path) == "":
+        raise ConfigError(f"--out '': an empty path; give a file ending in {', '.join(FORMATS)}")
     p = Path(path)
     if p.suffix not in FORMATS:
         raise ConfigError(f"--out {p}: allowed: a file ending in {', '.join(FORMATS)}")
