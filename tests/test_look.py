@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import shutil
 
 import numpy as np
@@ -174,6 +175,26 @@ def test_animate_refuses_a_target_it_cannot_write_before_drawing(runs, tmp_path,
     for argv in (["animate", str(a), "--out", ""], ["plot", str(a), "--out", ""]):
         assert main(argv) == 2
         assert "--out '': an empty path" in capsys.readouterr().err
+
+
+def test_a_second_command_into_a_folder_being_written_is_refused(runs, tmp_path, capsys):
+    import fcntl
+
+    _, a, b = runs
+    out = tmp_path / "c"
+    assert main(["compare", str(a), str(b), "--out", str(out)]) == 0
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    fd = os.open(out, os.O_RDONLY)  # what a compare still writing into it holds
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        capsys.readouterr()
+        assert main(["compare", str(b), str(a), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "another quadwind command is writing into it" in err
+        assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+    finally:
+        os.close(fd)
+    assert main(["compare", str(b), str(a), "--out", str(out)]) == 0
 
 
 def test_compare_needs_two_runs_and_writes_nothing_otherwise(runs, tmp_path):

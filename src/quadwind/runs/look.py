@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -111,23 +113,23 @@ def _labels(dirs) -> list[str]:
 def plot_run(d, out=None) -> list[Path]:
     """The standard figures of one run into ``out`` (default ``DIR/figures``)."""
     require("matplotlib", "plot")
-    from .. import outdir
     from ..report import runs as run_figures
 
     d = Path(d)
     cols, meta = read_run(d)
     out = d / "figures" if out is None else out  # "" is refused, not the default
-    out, foreign = claim(out, "figures", run_figures.is_figure_file)
-    made = run_figures.standard_figures({d.name: cols}, _title(d, meta), out)
-    outdir.finish_dir(out, "figures", foreign)
-    return made
+    with claim(out, "figures", run_figures.is_figure_file) as (out, _):
+        return run_figures.standard_figures({d.name: cols}, _title(d, meta), out)
 
 
-def claim(out, kind: str, ours) -> tuple[Path, set[str]]:
-    """Check and claim the folder of ``plot`` or ``compare``: new, or written by quadwind.
+@contextmanager
+def claim(out, kind: str, ours):
+    """Check, claim and hold the folder of ``plot`` or ``compare``; yields ``(path, foreign)``.
 
     These commands have no ``--force``: a folder that holds files quadwind did not write is
-    refused, and a file of the user's is never overwritten.
+    refused, and a file of the user's is never overwritten.  The folder is locked while the
+    command writes (``flock`` on the folder itself), so a second command into the same
+    ``--out`` is refused instead of mixing its figures with the first one's.
     """
     from .. import outdir
 
@@ -137,8 +139,25 @@ def claim(out, kind: str, ours) -> tuple[Path, set[str]]:
             f"--out {p}: exists, is not empty and was not written by quadwind; give a new "
             "folder (files quadwind did not write are never overwritten)"
         )
-    p, foreign, _ = outdir.open_dir(p, kind, False, ours=ours)
-    return p, foreign
+    p.mkdir(parents=True, exist_ok=True, mode=outdir.dir_mode())
+    fd = os.open(p, os.O_RDONLY)
+    try:
+        try:
+            import fcntl
+
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # pragma: no cover - not on POSIX
+            pass
+        except BlockingIOError:
+            raise ConfigError(
+                f"--out {p}: another quadwind command is writing into it; wait for it to "
+                "finish, or give another folder"
+            ) from None
+        p, foreign, _ = outdir.open_dir(p, kind, False, ours=ours)
+        yield p, foreign
+        outdir.finish_dir(p, kind, foreign)
+    finally:
+        os.close(fd)
 
 
 def compare_table(dirs, labels=None) -> str:
@@ -165,7 +184,6 @@ def compare_runs(dirs, out) -> tuple[list[Path], str]:
     if len(dirs) < 2:
         raise ConfigError(f"compare: give at least two run folders (got {len(dirs)})")
     require("matplotlib", "plot")
-    from .. import outdir
     from ..output import write_text_atomic
     from ..report import runs as run_figures
     from ..report.figures import _save
@@ -174,18 +192,17 @@ def compare_runs(dirs, out) -> tuple[list[Path], str]:
     runs = {lab: read_run(d)[0] for lab, d in zip(labels, dirs, strict=True)}
     table = compare_table(dirs, labels)  # every folder is read before anything is written
     # a folder of the user's is never written into (nor its compare.md overwritten)
-    out, foreign = claim(out, "compare", _is_compare_file)
-    made = []
-    title = "compare: " + ", ".join(labels)
-    for name, draw in (
-        ("compare_path", run_figures.draw_path),
-        ("compare_errors", run_figures.draw_errors),
-        ("compare_rotors", run_figures.draw_rotors),
-    ):
-        made += _save(draw(runs, title), out, name)
-    write_text_atomic(out / "compare.md", f"# {title}\n\n{table}")
-    made.append(out / "compare.md")
-    outdir.finish_dir(out, "compare", foreign)
+    with claim(out, "compare", _is_compare_file) as (out, _):
+        made = []
+        title = "compare: " + ", ".join(labels)
+        for name, draw in (
+            ("compare_path", run_figures.draw_path),
+            ("compare_errors", run_figures.draw_errors),
+            ("compare_rotors", run_figures.draw_rotors),
+        ):
+            made += _save(draw(runs, title), out, name)
+        write_text_atomic(out / "compare.md", f"# {title}\n\n{table}")
+        made.append(out / "compare.md")
     return made, table
 
 
