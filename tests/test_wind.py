@@ -542,6 +542,22 @@ def test_wind_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, o
     assert not out.exists()
 
 
+def test_wind_cli_refuses_a_users_folder_before_it_samples(tmp_path, capsys, monkeypatch):
+    import quadwind.runs.wind as wind_run
+
+    def sampled(*a, **k):
+        raise AssertionError("sampled before --out was checked")
+
+    monkeypatch.setattr(wind_run, "wind_record", sampled)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    assert main(["wind", "paper-s1", "--out", str(mine), "--no-figure"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err and "internal error" not in err
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+
+
 # --------------------------------------------------------------------------------------
 # the CLI
 

@@ -190,7 +190,7 @@ def write_wind(
     Returns the record's meta data (also written as ``meta.json``); input errors raise
     :class:`quadwind.config.ConfigError`, before anything is written.
     """
-    from ..output import atomic_dir, write_parquet
+    from ..output import atomic_dir, check_out, write_parquet
     from ..sim import config_hash
     from ..version import __version__
 
@@ -199,6 +199,7 @@ def write_wind(
             f"{cfg.scenario.name}: wind.enabled = false, there is no wind to sample "
             "(use --set wind.enabled=true)"
         )
+    check_out(out, force)  # before the sampling, which can take long
     cols = wind_columns(cfg)
     names = [c[0] for c in cols]
     t0 = time.perf_counter()
