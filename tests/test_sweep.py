@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shlex
 import signal
+import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -141,6 +145,48 @@ def test_changed_study_is_refused_without_force(small_sweep, tmp_path):
     assert {c.key for c in sweep.plan_chunks(s1, 2)}.isdisjoint(
         c.key for c in sweep.plan_chunks(s2, 2)
     )
+
+
+def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
+    # a terminal's Ctrl-C reaches the whole process group: the client and its workers
+    src = _write(
+        tmp_path / "long.toml",
+        SMALL.replace("seeds = 3", "seeds = 200")
+        .replace('controller.kind = ["rsmc", "pd"]', 'controller.kind = ["pd"]')
+        .replace('"simulation.duration" = 5.0', '"simulation.duration" = 2.0'),
+    )
+    out = tmp_path / "out"
+    argv = ["sweep", src, "--out", str(out), "--workers", "1", "--no-progress"]
+    # and Dask's default dashboard port taken (a Jupyter server, another cluster): no warning
+    busy = socket.socket()
+    with contextlib.suppress(OSError):  # taken already: the same case
+        busy.bind(("127.0.0.1", 8787))
+        busy.listen()
+    p = subprocess.Popen(
+        [sys.executable, "-m", "quadwind", *argv],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "results").glob("*.parquet")) and time.monotonic() < deadline:
+            assert p.poll() is None, p.stderr.read()
+            time.sleep(0.1)
+        os.killpg(p.pid, signal.SIGINT)
+        err = p.communicate(timeout=60)[1]
+    finally:
+        busy.close()
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err
+    lines = err.splitlines()
+    assert lines[-1] == "quadwind: interrupted" and len(lines) == 2, err
+    assert lines[0].startswith("study small")
+    done = len(list((out / "results").glob("*.parquet")))
+    assert 1 <= done < 200  # the finished chunks are kept for the rerun
 
 
 BAD = {

@@ -12,11 +12,14 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import logging
 import math
 import os
 import re
+import signal
 import socket
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -268,22 +271,64 @@ def _client(scheduler: str | None, workers: int, log):
     try:
         import bokeh  # noqa: F401
 
-        dash = ":0"
+        dash = True
     except ImportError:
-        dash = None
-    # processes with one thread each: a crash in a flight takes down one worker, not the
-    # client, and the Python metric code runs without contention for one GIL
-    cluster = LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=dash,
-        host="127.0.0.1",
-    )
-    client = Client(cluster)
-    if dash is not None:
+        dash = False
+    # Ctrl-C waits until the cluster stands (a half-built one is left to Dask's exit hook,
+    # which fails with a traceback); only the main thread may set a handler
+    pressed = []
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, lambda *_: pressed.append(1)) if main else None
+    try:
+        # processes with one thread each: a crash in a flight takes down one worker, not the
+        # client, and the Python metric code runs without contention for one GIL
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            # the scheduler serves HTTP even without the dashboard, by default on 8787: a
+            # free port instead, so a second sweep (or a Jupyter server) earns no warning
+            dashboard_address="127.0.0.1:0",
+            host="127.0.0.1",
+            preload=[__name__],
+        )
+        client = Client(cluster)
+    except Exception:
+        if pressed:  # a worker took the Ctrl-C while it started, and the cluster failed
+            raise KeyboardInterrupt from None
+        raise
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
+    if pressed:
+        client.close()
+        cluster.close()
+        raise KeyboardInterrupt
+    if dash:
         log(f"local Dask cluster, {n} workers: dashboard {client.dashboard_link}")
     return client, cluster
+
+
+def dask_setup(worker) -> None:
+    """Prepare a worker of the local cluster (the Dask preload hook of this module).
+
+    The workers are in the terminal's process group, so Ctrl-C reaches them as well as the
+    client; they ignore it and let the client cancel the tasks and close the cluster, which
+    otherwise races each worker's own KeyboardInterrupt traceback.
+
+    Parameters
+    ----------
+    worker : distributed.Worker
+        The worker being started (unused).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # closing a worker mid-chunk (Ctrl-C, a stopped sweep) cancels its running task, which
+    # Dask reports as a warning; the client has said what happened
+    logging.getLogger("distributed.worker.state_machine").addFilter(_not_cancelled)
+
+
+def _not_cancelled(record: logging.LogRecord) -> bool:
+    return not record.getMessage().endswith("ended with CancelledError")
 
 
 def run_sweep(
@@ -377,17 +422,17 @@ def run_sweep(
 def _execute(study, todo, res_dir, client, workers, progress, max_chunks, on_chunk, log):
     from distributed import as_completed
 
-    from ..progress import Progress
-
-    client, cluster = client or _client(None, workers, log)
-    bar = Progress(sum(c.n for c in todo), "runs", enabled=progress)
-    computed = failed = runs = 0
-    futures = []
     from ... import plugins as plugin_mod
+    from ..progress import Progress
 
     shipped = {p.index: p.config.to_dict() for p in study.points}
     files = sorted({f for p in study.points for f in p.config.plugins.files})
     plugin_sources = plugin_mod.sources(files)
+    computed = failed = runs = 0
+    futures = []
+    # nothing between the cluster's start and the try: a Ctrl-C there would leave it open
+    client, cluster = client or _client(None, workers, log)
+    bar = Progress(sum(c.n for c in todo), "runs", enabled=progress)
     try:
         by_key = {}
 
