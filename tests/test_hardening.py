@@ -244,6 +244,20 @@ def test_4_sweep_force_into_a_foreign_directory_deletes_nothing_of_the_user(tmp_
     assert (d / "results" / "measured.parquet").exists() and (d / "thesis.tex").exists()
 
 
+@pytest.mark.parametrize("name", ["figures/sweep_wind_speed.png", "figures/heatmap_success.svg"])
+def test_4_sweep_force_never_overwrites_a_users_figure(name, tmp_path, capsys):
+    d = tmp_path / "mine"
+    (d / "figures").mkdir(parents=True)
+    (d / name).write_text("mine")
+    (d / "notes.txt").write_text("x")
+    argv = ["sweep", "mass-dispersion", "--quick", "--out", str(d), "--force", "--no-progress"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and name in err and "move it first" in err
+    assert sorted(str(p.relative_to(d)) for p in d.rglob("*")) == ["figures", name, "notes.txt"]
+    assert (d / name).read_text() == "mine"
+
+
 # --------------------------------------------------------------------------------------
 # 6: dangerous and unwritable targets, refused before the flight
 

@@ -153,13 +153,17 @@ class SweepOutcome:
 
 
 _CHUNK_FILE = re.compile(r"^p\d{5}-r\d{6}-\d{6}-[0-9a-f]{16}\.parquet$")
+# the figures of summary.draw_figures: one per axis, and the heat map
+_FIGURE = re.compile(r"^figures/(sweep_[A-Za-z0-9_]+|heatmap_success)\.(png|svg)$")
 
 
 def _ours(rel: str) -> bool:
     """A file a sweep writes, by its name (chunk files of a killed sweep are not listed)."""
     parts = rel.split("/")
-    return (len(parts) == 2 and parts[0] == "results" and bool(_CHUNK_FILE.match(parts[1]))) or (
-        rel in ("study.json", "SUMMARY.md")
+    return (
+        (len(parts) == 2 and parts[0] == "results" and bool(_CHUNK_FILE.match(parts[1])))
+        or rel in ("study.json", "SUMMARY.md")
+        or bool(_FIGURE.match(rel))
     )
 
 
