@@ -126,3 +126,26 @@ def test_search_space_refuses_a_gain_the_controller_does_not_have(base):
         tune_mod.search_space(base, {"mass": (0.1, 1.0, "log")})
     with pytest.raises(quadwind.ConfigError, match=r"tune.space.eta_p = \[2.0, 1.0"):
         tune_mod.search_space(base, {"eta_p": (2.0, 1.0, "log")})
+
+
+def test_a_flight_too_short_for_the_objective_is_refused_before_any(tmp_path, capsys, monkeypatch):
+    flown = []
+    monkeypatch.setattr(tune_mod, "simulate_batch", lambda *a, **k: flown.append(1))
+    from quadwind.cli import main
+
+    out = tmp_path / "t1"
+    args = ["tune", "paper-s1", "--controller", "pd", "--set", "simulation.duration=2"]
+    args += ["--trials", "3", "--seeds", "1", "--heldout", "1", "--out", str(out)]
+    assert main([*args, "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "simulation.duration = 2:" in err and "rms_pos_after20" in err and ">= 20 s" in err
+    assert not out.exists() and not flown
+    # a metric without a window needs no minimum; a windowed effort metric does
+    short = quadwind.load("paper-s1", ["simulation.duration=2"])
+    tune_mod.check_duration(short, Objective(metric="final_pos_err"))
+    tune_mod.check_duration(quadwind.load("paper-s1", ["simulation.duration=20"]), Objective())
+    with pytest.raises(quadwind.ConfigError, match="objective.effort_metric peak_rotor_after20"):
+        tune_mod.check_duration(
+            short, Objective(metric="final_pos_err", effort_metric="peak_rotor_after20")
+        )

@@ -93,6 +93,18 @@ METRIC_DOCS = {m[0]: m[2] for m in METRICS}
 
 NUMERIC_METRICS = tuple(m for m in METRIC_COLUMNS if m != "status")
 
+#: Where the ``*_after20`` windows start [s] (the paper's steady window).
+STEADY_START = 20.0
+
+
+def window_start(name: str) -> float | None:
+    """The simulated time [s] at which metric ``name``'s fixed window starts, or None.
+
+    A flight shorter than it leaves the window empty and the metric NaN.  ``*_after_conv``
+    windows start at convergence, which no duration guarantees, so they have none.
+    """
+    return STEADY_START if name.endswith("_after20") else None
+
 
 def reduce_columns(columns) -> tuple:
     """The column indices :func:`quadwind.kernels.reduce.reduce_log` reads, from the names."""
@@ -116,7 +128,7 @@ def compute(data, columns, status_state, diverged_at, hover_speed, delta_p, delt
     dp = np.asarray(delta_p, float)
     da = np.asarray(delta_a, float)
     cols = reduce_columns(columns)
-    r = rd.reduce_log(data, n, float(tol), 20.0, dp, da, ok, cols)
+    r = rd.reduce_log(data, n, float(tol), STEADY_START, dp, da, ok, cols)
     nrot = cols[3]
     t = data[:, cols[0]]
 

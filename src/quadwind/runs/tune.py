@@ -11,7 +11,9 @@ The objective (lower is better), per flight, averaged over the training seeds
     ``metric + effort_weight * effort_metric`` (default ``rms_pos_after20 + 0.1 *
     power_ratio``: metres plus a tenth of a metre per unit of mean rotor power over hover);
     a diverged flight scores ``diverged * (2 - t_div / duration)``, worse the earlier it
-    diverged, so the sampler can tell a near miss from a crash.
+    diverged, so the sampler can tell a near miss from a crash.  A ``simulation.duration``
+    shorter than either metric's window start (20 s for ``*_after20``) is refused
+    (:func:`check_duration`): the metric would be NaN and every trial a crash.
 
 Seeds
     Training flights are runs ``0 .. K-1`` of the batch seeded with ``--seed`` (exactly
@@ -35,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..config import Config, ConfigError, dumps_toml, with_values
-from ..metrics import METRIC_COLUMNS
+from ..metrics import METRIC_COLUMNS, window_start
 from ..optional import require
 from .batch import simulate_batch
 
@@ -160,6 +162,23 @@ def search_space(cfg: Config, override: dict) -> dict:
                 "0 < low < high"
             )
     return {f"{spec.table}.{k}": (float(v[0]), float(v[1]), v[2]) for k, v in space.items()}
+
+
+def check_duration(cfg: Config, objective: Objective) -> None:
+    """Refuse flights too short for the objective's metrics.
+
+    Their window would be empty: every trial would score NaN, i.e. the ``diverged``
+    penalty, and the search would learn nothing.
+    """
+    dur = cfg.simulation.duration
+    for key in ("metric", "effort_metric"):
+        name = getattr(objective, key)
+        start = window_start(name)
+        if start is not None and dur < start:
+            raise ConfigError(
+                f"simulation.duration = {dur:g}: objective.{key} {name} is measured over "
+                f"t >= {start:g} s; allowed: >= {start:g} s (or another objective.{key})"
+            )
 
 
 def default_point(cfg: Config, space: dict) -> dict:
@@ -338,6 +357,7 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
             f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
         )
     search_space(base, spec.space)  # refuse a bad space before anything is written
+    check_duration(base, spec.objective)
     out.mkdir(parents=True, exist_ok=True)
     if resume:
         meta = json.loads(marker.read_text())
