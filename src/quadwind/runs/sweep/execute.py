@@ -12,14 +12,10 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import logging
 import math
 import os
 import re
-import signal
-import socket
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +23,7 @@ from pathlib import Path
 from ... import outdir
 from ...config import ConfigError
 from ...output import write_atomic, write_text_atomic
+from .cluster import connect
 from .study import MAX_CHUNK, Study, load_study, toml_literal
 from .summary import write_summary
 
@@ -224,117 +221,6 @@ def _prepare_dir(out: Path, study: Study, force: bool, chunk: int) -> tuple[int,
     return chunk, foreign
 
 
-_SCHEDULER = re.compile(r"^(tcp|tls|ws|wss|ucx)://(\[[0-9a-fA-F:]+\]|[^:/\s]+):(\d{1,5})/?$")
-
-
-def check_scheduler(scheduler: str, timeout: float = 5.0) -> None:
-    """Refuse a ``--scheduler`` that is not ``PROTO://HOST:PORT`` or does not answer.
-
-    A TCP connect is tried first: a refused port fails in milliseconds, not after the Dask
-    client's connect timeout.
-    """
-    m = _SCHEDULER.match(scheduler)
-    if not m or not 0 < int(m.group(3)) < 65536:
-        raise ConfigError(
-            f"--scheduler {scheduler}: must be PROTOCOL://HOST:PORT, e.g. tcp://10.0.0.5:8786"
-        )
-    if m.group(1) == "ucx":
-        return  # not a TCP port to probe: the Dask client's connect decides
-    host = m.group(2).strip("[]")
-    try:
-        with socket.create_connection((host, int(m.group(3))), timeout=timeout):
-            pass
-    except OSError as exc:
-        raise ConfigError(
-            f"--scheduler {scheduler}: cannot connect ({exc.strerror or exc}); is the "
-            "scheduler running?"
-        ) from None
-
-
-def _client(scheduler: str | None, workers: int, log):
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:
-        raise ConfigError(
-            "quadwind sweep needs Dask distributed: pip install 'quadwind[dask]'"
-        ) from None
-    if scheduler:
-        check_scheduler(scheduler)
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ConfigError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
-        try:
-            client.wait_for_workers(1, timeout=60)
-        except (OSError, TimeoutError) as exc:
-            client.close()
-            raise ConfigError(f"--scheduler {scheduler}: no worker joined in 60 s") from exc
-        log(f"Dask scheduler {scheduler}: dashboard {client.dashboard_link}")
-        return client, None
-    n = workers or os.cpu_count() or 1
-    try:
-        import bokeh  # noqa: F401
-
-        dash = True
-    except ImportError:
-        dash = False
-    # Ctrl-C waits until the cluster stands (a half-built one is left to Dask's exit hook,
-    # which fails with a traceback); only the main thread may set a handler
-    pressed = []
-    main = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGINT, lambda *_: pressed.append(1)) if main else None
-    try:
-        # processes with one thread each: a crash in a flight takes down one worker, not the
-        # client, and the Python metric code runs without contention for one GIL
-        cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            # the scheduler serves HTTP even without the dashboard, by default on 8787: a
-            # free port instead, so a second sweep (or a Jupyter server) earns no warning
-            dashboard_address="127.0.0.1:0",
-            host="127.0.0.1",
-            preload=[__name__],
-        )
-        client = Client(cluster)
-    except Exception:
-        if pressed:  # a worker took the Ctrl-C while it started, and the cluster failed
-            raise KeyboardInterrupt from None
-        raise
-    finally:
-        if main:
-            signal.signal(signal.SIGINT, old)
-    if pressed:
-        client.close()
-        cluster.close()
-        raise KeyboardInterrupt
-    if dash:
-        log(f"local Dask cluster, {n} workers: dashboard {client.dashboard_link}")
-    return client, cluster
-
-
-def dask_setup(worker) -> None:
-    """Prepare a worker of the local cluster (the Dask preload hook of this module).
-
-    The workers are in the terminal's process group, so Ctrl-C reaches them as well as the
-    client; they ignore it and let the client cancel the tasks and close the cluster, which
-    otherwise races each worker's own KeyboardInterrupt traceback.
-
-    Parameters
-    ----------
-    worker : distributed.Worker
-        The worker being started (unused).
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # closing a worker mid-chunk (Ctrl-C, a stopped sweep) cancels its running task, which
-    # Dask reports as a warning; the client has said what happened
-    logging.getLogger("distributed.worker.state_machine").addFilter(_not_cancelled)
-
-
-def _not_cancelled(record: logging.LogRecord) -> bool:
-    return not record.getMessage().endswith("ended with CancelledError")
-
-
 def run_sweep(
     study: Study | str,
     out,
@@ -378,7 +264,7 @@ def run_sweep(
     n_guess = workers or os.cpu_count() or 1
     chunk = study.chunk or auto_chunk(study.seeds, len(study.points), n_guess)
     # the scheduler first: a bad --scheduler must leave nothing behind
-    client = _client(scheduler, workers, log) if scheduler else None
+    client = connect(scheduler, workers, log) if scheduler else None
     try:
         chunk, foreign = _prepare_dir(out, study, force, chunk)
     except BaseException:
@@ -435,7 +321,7 @@ def _execute(study, todo, res_dir, client, workers, progress, max_chunks, on_chu
     computed = failed = runs = 0
     futures = []
     # nothing between the cluster's start and the try: a Ctrl-C there would leave it open
-    client, cluster = client or _client(None, workers, log)
+    client, cluster = client or connect(None, workers, log)
     bar = Progress(sum(c.n for c in todo), "runs", enabled=progress)
     try:
         by_key = {}
