@@ -103,6 +103,12 @@ def test_a_used_folder_is_refused_without_resume(base, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.txt"]
     with pytest.raises(quadwind.ConfigError, match="no tuning study"):
         tune_mod.tune(base, spec(), tmp_path, resume=True)
+    # a file, or an empty path, is named as what it is
+    with pytest.raises(quadwind.ConfigError, match="mine.txt: exists and is not a directory"):
+        tune_mod.tune(base, spec(), tmp_path / "mine.txt")
+    with pytest.raises(quadwind.ConfigError, match="--out '': an empty path"):
+        tune_mod.tune(base, spec(), "")
+    assert (tmp_path / "mine.txt").read_text() == "not ours\n"
 
 
 def test_objective_scores_and_refusals():

@@ -339,9 +339,11 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
     ``out`` must be new (or empty), or with ``resume`` a folder this function made with
     the same :class:`TuneSpec`.
     """
+    from .. import outdir
     from ..output import write_text_atomic
 
-    out = Path(out)
+    # a file, '', a read-only place, the working directory: refused as for every --out
+    out = outdir.check_target(out)
     marker = out / "tune.json"
     if resume:
         if not marker.is_file():
@@ -352,7 +354,7 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
         diff = sorted(k for k in new if k != "trials" and old.get(k) != new[k])
         if diff:
             raise ConfigError(f"--resume: {out} was tuned with other settings ({', '.join(diff)})")
-    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+    elif out.is_dir() and any(out.iterdir()):
         raise ConfigError(
             f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
         )
