@@ -260,7 +260,7 @@ def run_sweep(
         study = load_study(study, quick=quick)
     if workers < 0:
         raise ConfigError(f"--workers {workers}: must be >= 0")
-    out = Path(out)
+    out = outdir.check_target(out)  # given as is: Path("") would be "."
     n_guess = workers or os.cpu_count() or 1
     chunk = study.chunk or auto_chunk(study.seeds, len(study.points), n_guess)
     # the scheduler first: a bad --scheduler must leave nothing behind
