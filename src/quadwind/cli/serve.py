@@ -16,10 +16,11 @@ When a command is *not* handed over, the script runs it itself, as without a ser
 - no server is running, or its socket does not answer;
 - the server was started from other code or another environment.  The socket's name is a
   hash of the package's Python sources, the interpreter, the versions of the compiled
-  libraries and the ``NUMBA_*``, ``PYTHON*`` and ``QUADWIND_*`` variables (numba reads its
-  settings when it is imported, so a server must not run a command under another
-  environment's settings).  Editing a source file (a kernel, a model) therefore sends the
-  next command past the old server, which notices within seconds and stops;
+  libraries and the ``NUMBA_*``, ``PYTHON*``, ``QUADWIND_*`` and thread-count (``OMP_*``,
+  ``OPENBLAS_*``, ``MKL_*``) variables: numba and the BLAS read theirs when they are
+  imported, so a server must not run a command under another environment's settings.
+  Editing a source file (a kernel, a model) therefore sends the next command past the old
+  server, which notices within seconds and stops;
 - ``QUADWIND_SERVER=off`` is set, or the command is ``serve`` itself.
 
 The socket lives in ``$QUADWIND_SERVE_DIR``, else ``$XDG_RUNTIME_DIR/quadwind``, else
@@ -46,7 +47,7 @@ from .exit import exit_status, run_exit_handlers
 
 # settings numba and Python read once, when they start: a server started under others
 # must not run the command
-_ENV_PREFIXES = ("NUMBA_", "PYTHON", "QUADWIND_")
+_ENV_PREFIXES = ("NUMBA_", "PYTHON", "QUADWIND_", "OMP_", "OPENBLAS_", "MKL_")
 _ENV_IGNORED = ("QUADWIND_SERVE_DIR", "QUADWIND_SERVER", "QUADWIND_TRACEBACK")
 _LIBRARIES = ("numpy", "numba", "llvmlite", "pyarrow")
 _FORWARDED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
