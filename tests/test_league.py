@@ -118,7 +118,11 @@ def test_verdicts_from_league_rows():
 
 HOVER = [
     "controller.kind=pd-ff",
-    "trajectory.kind=hover",
+    # the hover point as a circle of radius 0: the baselines' tests fly that kernel already
+    # (tests/ctrl_util.py), and a model combination of its own costs half a minute to compile
+    "trajectory.kind=circle",
+    "trajectory.radius=0",
+    "trajectory.omega=0",
     "initial.position=[0, 0, 5]",
     "simulation.duration=30",
 ]

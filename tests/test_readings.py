@@ -94,6 +94,9 @@ def test_moment_divisor_is_validated():
         load("paper-s1", ["aero.moment_divisor=area"])
 
 
+# the ESDU lengths are an argument type of their own: this is the only flight that compiles
+# it (half a minute); tests/test_scale_lengths.py checks the lengths in the default run
+@pytest.mark.slow
 def test_esdu_changes_the_turbulence_only():
     a = _flight("paper-s1")
     b = _flight("paper-s1", "turbulence.scale_lengths=esdu", "turbulence.roughness=0.03")
