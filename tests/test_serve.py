@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -156,14 +157,78 @@ def test_ctrl_c_reaches_the_served_command(server, tmp_path):
     assert not Path(f"/proc/{child}").exists()
 
 
-def test_a_source_edit_changes_the_socket(monkeypatch, tmp_path):
+def test_an_edit_of_any_package_file_changes_the_socket(monkeypatch, tmp_path):
     pkg = tmp_path / "pkg"
-    pkg.mkdir()
+    (pkg / "scenarios").mkdir(parents=True)
     (pkg / "model.py").write_text("K = 1.0\n")
+    (pkg / "scenarios" / "s.toml").write_text("duration = 100.0\n")
     monkeypatch.setattr(srv, "PACKAGE", pkg)
     first = srv.key({})
     (pkg / "model.py").write_text("K = 2.0\n")  # same length, other bytes
-    assert srv.key({}) != first
+    second = srv.key({})
+    (pkg / "scenarios" / "s.toml").write_text("duration = 1.50\n")  # a data file
+    assert len({first, second, srv.key({})}) == 3
+
+
+def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(server, tmp_path):
+    before = len(server.served())
+    argv = [sys.executable, "-m", "quadwind", "batch", "paper-s1", "--runs", "4000", "--out"]
+    # nohup: SIGHUP ignored by the script, so by its command too
+    p = subprocess.Popen(
+        [*argv, "h", "--no-progress"],
+        env=server.env,
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN),
+    )
+    child = _wait_for_child(server, before, p)
+    p.send_signal(signal.SIGHUP)
+    time.sleep(1.0)
+    assert p.poll() is None and Path(f"/proc/{child}").exists()  # both still flying
+    p.kill()  # the script dies without a word: its command must not fly on for minutes
+    p.wait()
+    deadline = time.monotonic() + 30
+    while Path(f"/proc/{child}").exists() and _state(child) != "Z":
+        assert time.monotonic() < deadline, "the command outlived its script"
+        time.sleep(0.2)
+
+
+def _wait_for_child(server, before, p) -> int:
+    deadline = time.monotonic() + 120
+    while len(server.served()) == before:
+        assert time.monotonic() < deadline and p.poll() is None
+        time.sleep(0.1)
+    return int(server.served()[-1].split("[", 1)[1].split("]", 1)[0])
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "gone"
+
+
+def test_garbage_on_the_socket_leaves_the_server_serving(server, tmp_path):
+    (path,) = Path(server.env["QUADWIND_SERVE_DIR"]).glob("*.sock")
+    for junk in (b"\x00" * 8 + b"[]", (16).to_bytes(8, "big") + b'{"argv": [1, 2]}', b"x"):
+        with socket.socket(socket.AF_UNIX) as s:
+            s.connect(str(path))
+            s.sendall(junk)
+    p = quadwind("scenario", "list", env=server.env, cwd=tmp_path)
+    assert p.returncode == 0 and "paper-s1 " in p.stdout
+    assert server.proc.poll() is None
+
+
+def test_a_symlinked_socket_folder_is_not_used(server, tmp_path):
+    link = tmp_path / "link"
+    link.symlink_to(Path(server.env["QUADWIND_SERVE_DIR"]))
+    before = len(server.served())
+    p = quadwind(
+        "scenario", "list", env=dict(server.env, QUADWIND_SERVE_DIR=str(link)), cwd=tmp_path
+    )
+    assert p.returncode == 0 and "paper-s1 " in p.stdout
+    assert len(server.served()) == before  # run by the script itself
 
 
 def test_stop_and_a_second_server(tmp_path):

@@ -327,8 +327,8 @@ def sweep(args, command: str) -> int:
 
 
 def serve(args, command: str) -> int:
-    from .serve import serve as run_server
     from .serve import stop
+    from .server import serve as run_server
 
     if args.stop:
         return stop()

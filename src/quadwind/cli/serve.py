@@ -1,32 +1,41 @@
-"""``quadwind serve``: a resident process that runs ``quadwind`` commands warm.
+"""``quadwind serve``: a resident process that runs ``quadwind`` commands warm (the script's side).
 
 A warm ``quadwind run paper-s1`` spends about 0.7 s before and around its flight on what
 every new process pays: importing NumPy, numba and pyarrow, numba's set-up of its compiler
-target and the load of the cached kernel (docs/performance.md).  ``quadwind serve`` pays
-that once.  While it runs, the ``quadwind`` script (:func:`forward`) hands each command to
-it over a Unix socket: the server forks, the child takes over the script's standard
-streams, working directory, environment and umask, runs the command with
+target and the load of the cached kernel (docs/performance.md).  ``quadwind serve``
+(:mod:`quadwind.cli.server`) pays that once.  While it runs, the ``quadwind`` script
+(:func:`forward`) hands each command to it over a Unix socket: the server forks, and the
+child becomes the script's process as far as the command can tell (its standard streams
+with their buffering and encoding, working directory, environment, umask, resource limits,
+CPU affinity, nice value and ignored signals), runs the command with
 :func:`quadwind.cli.main` and reports its exit status, which the script exits with.  The
-child is a copy of a process that has done the imports and loaded the kernel, so the command
-starts where a warm process would be, and computes the same bits (the same machine code on
-the same inputs).
+child is a copy of a process that has done the imports and loaded the kernel, so the
+command starts where a warm process would be, and computes the same bits.
 
 When a command is *not* handed over, the script runs it itself, as without a server:
 
-- no server is running, or its socket does not answer;
-- the server was started from other code or another environment.  The socket's name is a
-  hash of the package's Python sources, the interpreter, the versions of the compiled
-  libraries and the ``NUMBA_*``, ``PYTHON*``, ``QUADWIND_*`` and thread-count (``OMP_*``,
-  ``OPENBLAS_*``, ``MKL_*``) variables: numba and the BLAS read theirs when they are
-  imported, so a server must not run a command under another environment's settings.
-  Editing a source file (a kernel, a model) therefore sends the next command past the old
-  server, which notices within seconds and stops;
+- no server is running, or its socket does not answer, or is not the user's own;
+- the server was started from other code, files or settings.  The socket's name is a hash
+  of every file of the package (its Python sources and its scenario, vehicle and league
+  files) and where it lives, the interpreter, the library folders on ``sys.path`` and the
+  compiled libraries, the control group, and the ``NUMBA_*``, ``PYTHON*``, ``QUADWIND_*``
+  and thread-count (``OMP_*``, ``OPENBLAS_*``, ``MKL_*``) variables, which numba and the
+  BLAS read once when they are imported.  Editing a file of the package therefore sends the
+  next command past the old server, which notices within seconds and stops;
+- a terminal stream is set to stop background writers (``stty tostop``);
 - ``QUADWIND_SERVER=off`` is set, or the command is ``serve`` itself.
 
+A served command does not read the terminal: when the script's standard input is one, the
+child's is ``/dev/null`` (the child is not in the terminal's foreground group, and a read
+would stop it; no quadwind command reads its input).  Signals the script receives (Ctrl-C,
+SIGTERM, SIGHUP, Ctrl-Z and the continue after it) are passed on to the child's process
+group, unless the script ignores them; if the script is killed outright, the child sees its
+connection close and ends its command.
+
 The socket lives in ``$QUADWIND_SERVE_DIR``, else ``$XDG_RUNTIME_DIR/quadwind``, else
-``/tmp/quadwind-<uid>``: a folder only its owner may enter, which the server creates (mode
-0700) and refuses to use if anyone else can.  Signals the script receives (Ctrl-C, SIGTERM,
-SIGHUP) are passed on to the child, so an interrupted batch ends as it would in a shell.
+``/tmp/quadwind-<uid>``: a real folder (not a symlink) only its owner may enter, which the
+server creates (mode 0700); both sides check that the other end of the socket runs as the
+same user.
 """
 
 from __future__ import annotations
@@ -37,47 +46,60 @@ import json
 import os
 import signal
 import socket
+import stat
+import struct
 import sys
-import threading
 import time
 from pathlib import Path
 
 from ..fingerprint import PACKAGE
-from .exit import exit_status, run_exit_handlers
 
-# settings numba and Python read once, when they start: a server started under others
-# must not run the command
+# settings numba, the BLAS and Python read once, when they start: a server started under
+# others must not run the command
 _ENV_PREFIXES = ("NUMBA_", "PYTHON", "QUADWIND_", "OMP_", "OPENBLAS_", "MKL_")
 _ENV_IGNORED = ("QUADWIND_SERVE_DIR", "QUADWIND_SERVER", "QUADWIND_TRACEBACK")
 _LIBRARIES = ("numpy", "numba", "llvmlite", "pyarrow")
-_FORWARDED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-_MAX_REQUEST = 1 << 20
+RELAYED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+MAX_REQUEST = 1 << 20
 POSIX = hasattr(os, "fork") and hasattr(socket, "send_fds") and hasattr(socket, "AF_UNIX")
-POLL_S = 1.0  # how often the server reaps its finished children
-LOOK_S = 5.0  # how often it hashes its sources, to stop when they change
 
 
-def _sources_digest() -> str:
-    h = hashlib.sha256()
-    for p in sorted(PACKAGE.rglob("*.py")):
-        h.update(str(p.relative_to(PACKAGE)).encode())
-        h.update(p.read_bytes())
+def _package_digest() -> str:
+    h = hashlib.sha256(str(PACKAGE.resolve()).encode())
+    for p in sorted(PACKAGE.rglob("*")):
+        if p.is_file() and "__pycache__" not in p.parts:
+            h.update(f"\0{p.relative_to(PACKAGE)}\0".encode())
+            h.update(p.read_bytes())
     return h.hexdigest()
+
+
+def _cgroup() -> str:
+    try:
+        return Path("/proc/self/cgroup").read_text()
+    except OSError:
+        return ""
 
 
 def key(environ=None) -> str:
     """The name of the socket that serves this code in this environment (a 20-digit hash)."""
     environ = os.environ if environ is None else environ
     h = hashlib.sha256()
-    h.update(_sources_digest().encode())
+    h.update(_package_digest().encode())
     # the interpreter (`python` and the script's `python3` are one) and its environment
     h.update(f"{os.path.realpath(sys.executable)}\0{sys.prefix}\0{sys.version}\0".encode())
+    # a folder's time changes when a package is installed into it or removed from it
+    for entry in sys.path[1:]:
+        try:
+            h.update(f"{entry}\0{os.stat(entry).st_mtime_ns}\0".encode())
+        except OSError:
+            h.update(f"{entry}\0-\0".encode())
     for lib in _LIBRARIES:
         spec = importlib.util.find_spec(lib)  # finds, does not import
         origin = getattr(spec, "origin", None)
         if origin:
             st = os.stat(origin)
             h.update(f"{lib}\0{origin}\0{st.st_mtime_ns}\0{st.st_size}\0".encode())
+    h.update(_cgroup().encode())  # a job's memory and CPU allocation (SLURM, systemd-run)
     for k in sorted(environ):
         if k.startswith(_ENV_PREFIXES) and k not in _ENV_IGNORED:
             h.update(f"{k}={environ[k]}\0".encode())
@@ -95,31 +117,44 @@ def serve_dir() -> Path:
     return Path(tempfile.gettempdir()) / f"quadwind-{os.getuid()}"
 
 
-def _private(d: Path) -> bool:
+def private(d: Path) -> bool:
+    """Whether ``d`` is a real folder (no symlink) of this user that nobody else may open."""
     try:
-        st = d.stat()
+        st = os.lstat(d)
     except OSError:
         return False
-    return st.st_uid == os.getuid() and not st.st_mode & 0o077
+    return stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and not st.st_mode & 0o077
 
 
 def socket_path(environ=None) -> Path:
     return serve_dir() / f"{key(environ)}.sock"
 
 
-def _connect(path: Path) -> socket.socket | None:
-    if not (len(str(path)) < 100 and _private(path.parent) and path.is_socket()):
+def same_user(s: socket.socket) -> bool:
+    """Whether the process at the other end of Unix socket ``s`` runs as this user."""
+    if not hasattr(socket, "SO_PEERCRED"):  # not Linux: the folder's mode is the guard
+        return True
+    _, uid, _ = struct.unpack("3i", s.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))
+    return uid == os.getuid()
+
+
+def connect(path: Path) -> socket.socket | None:
+    """A connection to the server at ``path``, or None if none of this user's answers."""
+    if not (len(str(path)) < 100 and private(path.parent) and path.is_socket()):
         return None
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
         s.connect(str(path))
+        if same_user(s):
+            return s
     except OSError:  # left by a server that was killed: nobody answers
-        s.close()
-        return None
-    return s
+        pass
+    s.close()
+    return None
 
 
-def _lines(s: socket.socket):
+def lines(s: socket.socket):
+    """The newline-ended lines that arrive on ``s``, until it closes."""
     buf = b""
     while True:
         while b"\n" not in buf:
@@ -128,21 +163,28 @@ def _lines(s: socket.socket):
                 return
             buf += chunk
         line, buf = buf.split(b"\n", 1)
-        yield line.decode()
+        yield line.decode(errors="replace")
 
 
-def _send(s: socket.socket, request: dict, fds=()) -> None:
+def send(s: socket.socket, request: dict, fds=()) -> None:
     body = json.dumps(request).encode()
     socket.send_fds(s, [len(body).to_bytes(8, "big") + body], list(fds))
 
 
-def _receive(conn: socket.socket) -> tuple[dict, list[int]]:
-    msg, fds, _, _ = socket.recv_fds(conn, 1 << 16, 3)
+def receive(conn: socket.socket, timeout: float = 10.0) -> tuple[object, list[int]]:
+    """A request and its descriptors; within ``timeout`` seconds in all, or ValueError."""
+    deadline = time.monotonic() + timeout
+    conn.settimeout(timeout)
+    msg, fds, _, _ = socket.recv_fds(conn, 1 << 16, 8)
     try:
         n = int.from_bytes(msg[:8], "big")
-        if n > _MAX_REQUEST:
+        if n > MAX_REQUEST:
             raise ValueError(f"a request of {n} bytes")
         while len(msg) < 8 + n:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise ValueError("a request that takes too long")
+            conn.settimeout(left)
             chunk = conn.recv(8 + n - len(msg))
             if not chunk:
                 raise ValueError("a short request")
@@ -152,6 +194,61 @@ def _receive(conn: socket.socket) -> tuple[dict, list[int]]:
         for fd in fds:
             os.close(fd)
         raise
+
+
+# --------------------------------------------------------------------------------------
+# what the child must copy of the script's process
+
+
+def _stream(f) -> dict:
+    return {
+        "encoding": getattr(f, "encoding", None) or "utf-8",
+        "errors": getattr(f, "errors", None) or "strict",
+        "line_buffering": bool(getattr(f, "line_buffering", False)),
+        "write_through": bool(getattr(f, "write_through", False)),
+    }
+
+
+def _process() -> dict:
+    import resource
+
+    limits = {}
+    for name in dir(resource):
+        if name.startswith("RLIMIT_"):
+            try:
+                limits[name] = resource.getrlimit(getattr(resource, name))
+            except (OSError, ValueError):
+                pass
+    return {
+        "umask": _umask(),
+        "rlimits": limits,
+        "affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "nice": os.getpriority(os.PRIO_PROCESS, 0),
+        "ignored": [int(s) for s in (*RELAYED, signal.SIGTSTP) if _ignored(s)],
+    }
+
+
+def _ignored(sig) -> bool:
+    return signal.getsignal(sig) == signal.SIG_IGN
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _stops_background_writers() -> bool:
+    """Whether a terminal among stdout and stderr stops writers outside its foreground."""
+    import termios
+
+    for fd in (1, 2):
+        try:
+            if os.isatty(fd) and termios.tcgetattr(fd)[3] & termios.TOSTOP:
+                return True
+        except (OSError, termios.error):
+            pass
+    return False
 
 
 # --------------------------------------------------------------------------------------
@@ -167,44 +264,81 @@ def forward(argv: list[str]) -> int | None:
     """
     if os.environ.get("QUADWIND_SERVER") == "off" or (argv and argv[0] == "serve"):
         return None
-    if not POSIX:
+    if not POSIX or _stops_background_writers():
         return None
     try:
-        s = _connect(socket_path())
+        s = connect(socket_path())
     except OSError:
         return None
     if s is None:
         return None
-    request = {"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ), "umask": _umask()}
+    try:
+        cwd = os.open(".", os.O_RDONLY)  # by descriptor: a deleted or unreachable one too
+    except OSError:
+        s.close()
+        return None
+    stdin = os.open(os.devnull, os.O_RDONLY) if os.isatty(0) else 0
+    request = {
+        "argv": argv,
+        "env": dict(os.environ),
+        "streams": [_stream(sys.stdin), _stream(sys.stdout), _stream(sys.stderr)],
+        **_process(),
+    }
+    try:
+        with s:
+            return _talk(s, request, [stdin, 1, 2, cwd])
+    finally:
+        os.close(cwd)
+        if stdin != 0:
+            os.close(stdin)
+
+
+def _talk(s: socket.socket, request: dict, fds: list[int]) -> int | None:
     relayed: list[int] = []
     child = 0
 
     def relay(signum, frame):
         relayed.append(signum)
         try:
-            os.kill(child, signum)
+            os.killpg(child, signum)
         except OSError:
             pass
 
-    with s:
+    def suspend(signum, frame):  # Ctrl-Z: stop the command, then this script
         try:
-            _send(s, request, (0, 1, 2))
-            lines = _lines(s)
-            first = next(lines, "")
-            if not first.startswith("pid "):
-                return None  # the server stopped, or could not start the command
-            child = int(first[4:])
-            for sig in _FORWARDED:
-                signal.signal(sig, relay)
-            s.sendall(b"go\n")
+            os.killpg(child, signal.SIGSTOP)  # TSTP is discarded by an orphaned group
         except OSError:
-            return None
-        except KeyboardInterrupt:  # before "go": the child ends without running anything
-            print("quadwind: interrupted", file=sys.stderr)
-            return 130
-        for line in lines:
-            if line.startswith("exit "):
-                return int(line[5:])
+            pass
+        signal.signal(signal.SIGTSTP, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTSTP)
+        # continued (fg, bg): the command too
+        signal.signal(signal.SIGTSTP, suspend)
+        try:
+            os.killpg(child, signal.SIGCONT)
+        except OSError:
+            pass
+
+    try:
+        send(s, request, fds)
+        reply = lines(s)
+        first = next(reply, "")
+        if not first.startswith("pid "):
+            return None  # the server stopped, or could not start the command
+        child = int(first[4:])
+        for sig in RELAYED:
+            if int(sig) not in request["ignored"]:
+                signal.signal(sig, relay)
+        if signal.SIGTSTP not in request["ignored"]:
+            signal.signal(signal.SIGTSTP, suspend)
+        s.sendall(b"go\n")
+    except OSError:
+        return None
+    except KeyboardInterrupt:  # before "go": the child ends without running anything
+        print("quadwind: interrupted", file=sys.stderr)
+        return 130
+    for line in reply:
+        if line.startswith("exit "):
+            return int(line[5:])
     if relayed:  # the child died of the signal it was passed on: so does the script
         signal.signal(relayed[-1], signal.SIG_DFL)
         os.kill(os.getpid(), relayed[-1])
@@ -217,216 +351,14 @@ def forward(argv: list[str]) -> int | None:
     return 1
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-# --------------------------------------------------------------------------------------
-# the server's side
-
-
-def _warm() -> None:
-    """Do once what every command's process would: imports, numba's set-up, the kernel load."""
-    import pyarrow.parquet  # noqa: F401  (the writers of every run folder)
-
-    from .. import metrics, output, sim  # noqa: F401
-
-    cfg = sim.load("paper-s1", ["simulation.duration=0.01"])
-    sim.simulate(cfg)
-
-
-def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
-    """In the forked child: become the script's process, run its command, never return."""
-    code = 1
-    try:
-        os.setpgid(0, 0)  # a Ctrl-C in the server's terminal is not meant for the command
-        for target, fd in enumerate(fds):
-            os.dup2(fd, target)
-        for fd in fds:
-            if fd > 2:
-                os.close(fd)
-        sys.stdin = open(0, closefd=False)  # noqa: SIM115 - the process's own streams
-        # as Python sets them up: stdout line-buffered on a terminal, stderr always
-        sys.stdout = open(1, "w", buffering=1 if os.isatty(1) else -1, closefd=False)  # noqa: SIM115
-        sys.stderr = open(2, "w", buffering=1, errors="backslashreplace", closefd=False)  # noqa: SIM115
-        os.chdir(request["cwd"])
-        os.environ.clear()
-        os.environ.update(request["env"])
-        os.umask(int(request["umask"]))
-        for sig in _FORWARDED:
-            signal.signal(sig, signal.SIG_DFL)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        sys.argv = ["quadwind", *request["argv"]]
-        conn.sendall(f"pid {os.getpid()}\n".encode())
-        if next(_lines(conn), None) != "go":
-            os._exit(1)  # the script went away: run nothing
-        from . import main
-
-        try:
-            code = main(request["argv"])
-        except SystemExit as exc:  # argparse's --help and its usage errors
-            code = exc.code
-        code = exit_status(code)
-        main_thread = threading.main_thread()
-        for t in threading.enumerate():  # as the interpreter's exit: wait for them
-            if t is not main_thread and not t.daemon:
-                t.join()
-        run_exit_handlers()
-        conn.sendall(f"exit {code}\n".encode())
-    except BaseException as exc:  # noqa: BLE001 - the child must end here, whatever happened
-        try:
-            print(f"quadwind: internal error in the served command: {exc!r}", file=sys.stderr)
-            if request.get("env", {}).get("QUADWIND_TRACEBACK"):
-                import traceback
-
-                traceback.print_exc()
-            sys.stderr.flush()
-        except BaseException:  # noqa: BLE001, S110
-            pass
-    finally:
-        os._exit(code if isinstance(code, int) else 1)
-
-
-def _prepare_dir(d: Path) -> None:
-    from ..schema import ConfigError
-
-    d.mkdir(mode=0o700, parents=True, exist_ok=True)
-    if not _private(d):
-        raise ConfigError(
-            f"serve: {d}: must be a folder of yours that nobody else may open "
-            "(mode 0700); set QUADWIND_SERVE_DIR to another"
-        )
-
-
-def serve(idle_minutes: float = 60.0, stream=None) -> int:
-    """Serve commands until stopped, idle for ``idle_minutes``, or the sources change."""
-    from ..schema import ConfigError
-
-    out = stream or sys.stderr
-    if not POSIX:
-        raise ConfigError("serve: needs fork and Unix sockets that pass descriptors (POSIX)")
-    d = serve_dir()
-    _prepare_dir(d)
-    own_key = key()
-    path = d / f"{own_key}.sock"
-    if len(str(path)) >= 100:
-        raise ConfigError(
-            f"serve: {path}: {len(str(path))} characters, over a socket path's "
-            "limit; set QUADWIND_SERVE_DIR to a shorter folder"
-        )
-    busy = _connect(path)
-    if busy is not None:
-        busy.close()
-        raise ConfigError(
-            f"a server already serves this code at {path} (`quadwind serve --stop` stops it)"
-        )
-    print("quadwind serve: loading (numba, the kernels) ...", file=out, flush=True)
-    _warm()
-    # A fork copies only the forking thread; a lock another thread holds stays held in the
-    # child.  The native threads started here (OpenBLAS's, jemalloc's in pyarrow) are shut
-    # down or reset around a fork by their libraries' own handlers, as for multiprocessing's
-    # fork; a Python thread would not be.
-    if threading.active_count() > 1:
-        raise RuntimeError(f"{threading.active_count()} Python threads before the first fork")
-
-    def terminated(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, terminated)  # `kill`: stop as for Ctrl-C, socket removed
-    signal.signal(signal.SIGHUP, terminated)
-    path.unlink(missing_ok=True)  # ours: a socket of this name that nobody answers
-    srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    srv.bind(str(path))
-    srv.listen(16)
-    srv.settimeout(POLL_S)
-    inode = path.stat().st_ino
-    print(
-        f"quadwind serve: serving at {path} (pid {os.getpid()}); stop with Ctrl-C or "
-        "`quadwind serve --stop`",
-        file=out,
-        flush=True,
-    )
-    last = next_look = time.monotonic()
-    served = 0
-    reason = "stopped"
-    try:
-        while True:
-            _reap()
-            if time.monotonic() - last > idle_minutes * 60:
-                reason = f"idle for {idle_minutes:g} min"
-                break
-            if time.monotonic() >= next_look:
-                next_look = time.monotonic() + LOOK_S
-                try:
-                    if key() != own_key:
-                        reason = "the sources changed (new commands run without this server)"
-                        break
-                except OSError:
-                    pass
-            try:
-                conn, _ = srv.accept()
-            except TimeoutError:
-                continue
-            last = time.monotonic()
-            with conn:
-                conn.settimeout(10.0)
-                try:
-                    request, fds = _receive(conn)
-                except (OSError, ValueError):
-                    continue
-                if request.get("stop"):
-                    conn.sendall(b"stopping\n")
-                    break
-                if len(fds) != 3 or not isinstance(request.get("argv"), list):
-                    for fd in fds:
-                        os.close(fd)
-                    continue
-                pid = os.fork()
-                if pid == 0:
-                    srv.close()
-                    _child(conn, fds, request)
-                for fd in fds:
-                    os.close(fd)
-                served += 1
-                print(
-                    f"quadwind serve: [{pid}] quadwind {' '.join(request['argv'])}",
-                    file=out,
-                    flush=True,
-                )
-    except KeyboardInterrupt:
-        reason = "interrupted"  # Ctrl-C, SIGTERM or SIGHUP
-    finally:
-        srv.close()
-        try:
-            if path.stat().st_ino == inode:
-                path.unlink()
-        except OSError:
-            pass
-        _reap(wait=True)
-    print(f"quadwind serve: {reason}; {served} commands served", file=out, flush=True)
-    return 0
-
-
-def _reap(wait: bool = False) -> None:
-    while True:
-        try:
-            pid, _ = os.waitpid(-1, 0 if wait else os.WNOHANG)
-        except ChildProcessError:
-            return
-        if pid == 0:
-            return
-
-
 def stop() -> int:
     """Ask the server of this code and environment to stop; 0 if one did, 1 if none runs."""
-    s = _connect(socket_path())
+    s = connect(socket_path())
     if s is None:
         print(f"quadwind serve: no server at {socket_path()}", file=sys.stderr)
         return 1
     with s:
-        _send(s, {"stop": True})
-        next(_lines(s), None)
+        send(s, {"stop": True})
+        next(lines(s), None)
     print("quadwind serve: stopped", file=sys.stderr)
     return 0

@@ -1,0 +1,300 @@
+"""``quadwind serve``: the server, and the forked child that runs one command.
+
+See :mod:`quadwind.cli.serve` for what the script sends and when it runs a command itself.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+
+from .exit import exit_status, run_exit_handlers
+from .serve import (
+    POSIX,
+    RELAYED,
+    connect,
+    key,
+    lines,
+    private,
+    receive,
+    same_user,
+    serve_dir,
+)
+
+POLL_S = 1.0  # how often the server reaps its finished children
+LOOK_S = 5.0  # how often it hashes its files, to stop when they change
+N_FDS = 4  # stdin, stdout, stderr, the working directory
+
+
+def _warm() -> None:
+    """Do once what every command's process would: imports, numba's set-up, the kernel load."""
+    import pyarrow.parquet  # noqa: F401  (the writers of every run folder)
+
+    from .. import metrics, output, sim  # noqa: F401
+
+    cfg = sim.load("paper-s1", ["simulation.duration=0.01"])
+    sim.simulate(cfg)
+
+
+def _valid(request) -> bool:
+    if not isinstance(request, dict):
+        return False
+    argv, env, streams = request.get("argv"), request.get("env"), request.get("streams")
+    return (
+        isinstance(argv, list)
+        and all(isinstance(a, str) for a in argv)
+        and isinstance(env, dict)
+        and all(isinstance(k, str) and isinstance(v, str) for k, v in env.items())
+        and isinstance(streams, list)
+        and len(streams) == 3
+        and all(isinstance(s, dict) for s in streams)
+        and isinstance(request.get("umask"), int)
+        and isinstance(request.get("rlimits"), dict)
+        and isinstance(request.get("nice"), int)
+        and isinstance(request.get("ignored"), list)
+    )
+
+
+def _adopt(fds: list[int], request: dict) -> None:
+    """Become the script's process: its streams, place, environment, limits and signals."""
+    import resource
+
+    os.setpgid(0, 0)  # a Ctrl-C in the server's terminal is not meant for the command
+    for target, fd in enumerate(fds[:3]):
+        os.dup2(fd, target)
+    os.fchdir(fds[3])
+    for fd in fds:
+        if fd > 2:
+            os.close(fd)
+    # the streams as the script's Python had set them up (PYTHONUNBUFFERED, the locale's
+    # encoding and errors, line buffering on a terminal)
+    made = []
+    for fd, mode, spec in zip((0, 1, 2), "rww", request["streams"], strict=True):
+        raw = io.FileIO(fd, mode, closefd=False)
+        unbuffered = mode == "w" and bool(spec.get("write_through"))  # python -u
+        made.append(
+            io.TextIOWrapper(
+                raw
+                if unbuffered
+                else (io.BufferedReader if mode == "r" else io.BufferedWriter)(raw),
+                encoding=str(spec.get("encoding") or "utf-8"),
+                errors=str(spec.get("errors") or "strict"),
+                line_buffering=bool(spec.get("line_buffering")),
+                write_through=unbuffered,
+            )
+        )
+    sys.stdin, sys.stdout, sys.stderr = made
+    os.environ.clear()
+    os.environ.update(request["env"])
+    os.umask(request["umask"])
+    for name, (soft, hard) in request["rlimits"].items():
+        which = getattr(resource, name, None)
+        if which is not None and resource.getrlimit(which) != (soft, hard):
+            resource.setrlimit(which, (soft, hard))  # ValueError above the hard limit: refused
+    if request.get("affinity") is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, request["affinity"])
+    if os.getpriority(os.PRIO_PROCESS, 0) != request["nice"]:
+        os.setpriority(os.PRIO_PROCESS, 0, request["nice"])  # PermissionError: refused
+    for sig in (*RELAYED, signal.SIGTSTP):
+        signal.signal(sig, signal.SIG_IGN if int(sig) in request["ignored"] else signal.SIG_DFL)
+    if int(signal.SIGINT) not in request["ignored"]:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    sys.argv = ["quadwind", *request["argv"]]
+
+
+def _watch(conn: socket.socket, done: threading.Event) -> None:
+    """End the command if the script goes away before it has its exit status (kill -9)."""
+    try:
+        conn.settimeout(None)
+        while conn.recv(64):
+            pass
+    except OSError:
+        pass
+    if not done.is_set():
+        try:
+            os.killpg(0, signal.SIGTERM)
+        except OSError:
+            pass
+
+
+def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
+    """In the forked child: become the script's process, run its command, never return."""
+    code = 1
+    try:
+        _adopt(fds, request)
+    except BaseException:  # noqa: BLE001 - this copy cannot be the script's: it runs it itself
+        os._exit(1)
+    try:
+        conn.sendall(f"pid {os.getpid()}\n".encode())
+        conn.settimeout(10.0)
+        if next(lines(conn), None) != "go":
+            os._exit(1)  # the script went away: run nothing
+        done = threading.Event()
+        threading.Thread(target=_watch, args=(conn, done), daemon=True).start()
+        from . import main
+
+        try:
+            code = main(request["argv"])
+        except SystemExit as exc:  # argparse's --help and its usage errors
+            code = exc.code
+        code = exit_status(code)
+        main_thread = threading.main_thread()
+        for t in threading.enumerate():  # as the interpreter's exit: wait for them
+            if t is not main_thread and not t.daemon:
+                t.join()
+        run_exit_handlers()
+        done.set()
+        conn.sendall(f"exit {code}\n".encode())
+    except BaseException as exc:  # noqa: BLE001 - the child must end here, whatever happened
+        try:
+            print(f"quadwind: internal error in the served command: {exc!r}", file=sys.stderr)
+            if request["env"].get("QUADWIND_TRACEBACK"):
+                import traceback
+
+                traceback.print_exc()
+            sys.stderr.flush()
+        except BaseException:  # noqa: BLE001, S110
+            pass
+    finally:
+        os._exit(code if isinstance(code, int) else 1)
+
+
+def _prepare_dir(d) -> None:
+    from ..schema import ConfigError
+
+    d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if not private(d):
+        raise ConfigError(
+            f"serve: {d}: must be a folder of yours (not a symlink) that nobody else may "
+            "open (mode 0700); set QUADWIND_SERVE_DIR to another"
+        )
+
+
+def serve(idle_minutes: float = 60.0, stream=None) -> int:
+    """Serve commands until stopped, idle for ``idle_minutes``, or the files change."""
+    from ..schema import ConfigError
+
+    out = stream or sys.stderr
+    if not POSIX:
+        raise ConfigError("serve: needs fork and Unix sockets that pass descriptors (POSIX)")
+    d = serve_dir()
+    _prepare_dir(d)
+    own_key = key()
+    path = d / f"{own_key}.sock"
+    if len(str(path)) >= 100:
+        raise ConfigError(
+            f"serve: {path}: {len(str(path))} characters, over a socket path's "
+            "limit; set QUADWIND_SERVE_DIR to a shorter folder"
+        )
+    busy = connect(path)
+    if busy is not None:
+        busy.close()
+        raise ConfigError(
+            f"a server already serves this code at {path} (`quadwind serve --stop` stops it)"
+        )
+    print("quadwind serve: loading (numba, the kernels) ...", file=out, flush=True)
+    _warm()
+    # A fork copies only the forking thread; a lock another thread holds stays held in the
+    # child.  The native threads started here (OpenBLAS's, jemalloc's in pyarrow) are shut
+    # down or reset around a fork by their libraries' own handlers, as for multiprocessing's
+    # fork; a Python thread would not be.
+    if threading.active_count() > 1:
+        raise RuntimeError(f"{threading.active_count()} Python threads before the first fork")
+
+    def terminated(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminated)  # `kill`: stop as for Ctrl-C, socket removed
+    signal.signal(signal.SIGHUP, terminated)
+    path.unlink(missing_ok=True)  # ours: a socket of this name that nobody answers
+    srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    srv.bind(str(path))
+    srv.listen(16)
+    srv.settimeout(POLL_S)
+    inode = path.stat().st_ino
+    print(
+        f"quadwind serve: serving at {path} (pid {os.getpid()}); stop with Ctrl-C or "
+        "`quadwind serve --stop`",
+        file=out,
+        flush=True,
+    )
+    last = next_look = time.monotonic()
+    served = 0
+    reason = "stopped"
+    try:
+        while True:
+            _reap()
+            if time.monotonic() - last > idle_minutes * 60:
+                reason = f"idle for {idle_minutes:g} min"
+                break
+            if time.monotonic() >= next_look:
+                next_look = time.monotonic() + LOOK_S
+                try:
+                    if key() != own_key:
+                        reason = "its files changed (new commands run without this server)"
+                        break
+                except OSError:
+                    pass
+            try:
+                conn, _ = srv.accept()
+            except TimeoutError:
+                continue
+            last = time.monotonic()
+            with conn:
+                pid, argv = _answer(conn, srv)
+                if pid == "stop":
+                    break
+                if pid:
+                    served += 1
+                    print(f"quadwind serve: [{pid}] quadwind {argv}", file=out, flush=True)
+    except KeyboardInterrupt:
+        reason = "interrupted"  # Ctrl-C, SIGTERM or SIGHUP
+    finally:
+        srv.close()
+        try:
+            if path.stat().st_ino == inode:
+                path.unlink()
+        except OSError:
+            pass
+        _reap(wait=True)
+    print(f"quadwind serve: {reason}; {served} commands served", file=out, flush=True)
+    return 0
+
+
+def _answer(conn: socket.socket, srv: socket.socket) -> tuple:
+    """One connection: ``("stop", "")``, ``(child's pid, command line)`` or ``(0, "")``."""
+    fds: list[int] = []
+    try:
+        if not same_user(conn):
+            return 0, ""
+        request, fds = receive(conn)
+        if isinstance(request, dict) and request.get("stop") is True:
+            conn.sendall(b"stopping\n")
+            return "stop", ""
+        if len(fds) != N_FDS or not _valid(request):
+            return 0, ""
+        pid = os.fork()
+        if pid == 0:
+            srv.close()
+            _child(conn, fds, request)
+        return pid, " ".join(request["argv"])
+    except (OSError, ValueError):  # a client that went away or sent garbage: the next one
+        return 0, ""
+    finally:
+        for fd in fds:
+            os.close(fd)
+
+
+def _reap(wait: bool = False) -> None:
+    while True:
+        try:
+            pid, _ = os.waitpid(-1, 0 if wait else os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
