@@ -1,5 +1,6 @@
 """Command-line interface: ``quadwind run | scenario | models | vehicle | wind | reproduce |
-plot | compare | animate | batch | sweep | tune``.  The only part of quadwind that sees argparse.
+plot | compare | animate | batch | sweep | tune | serve``.  The only part of quadwind that sees
+argparse.
 
 Errors in the input (unknown key, bad value, unparsable file) print one line naming the
 problem and exit with status 2, before anything is written.  A run that diverges keeps
