@@ -194,6 +194,23 @@ def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(serve
         time.sleep(0.2)
 
 
+def test_a_command_killed_by_a_signal_kills_its_script_the_same_way(server, tmp_path):
+    before = len(server.served())
+    argv = [sys.executable, "-m", "quadwind", "batch", "paper-s1", "--runs", "4000", "--out"]
+    p = subprocess.Popen(
+        [*argv, "k", "--no-progress"],
+        env=server.env,
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    child = _wait_for_child(server, before, p)
+    os.kill(child, signal.SIGKILL)  # the OOM killer, say
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == -signal.SIGKILL, err  # as a direct run's process would
+    assert b"Traceback" not in err
+
+
 def _wait_for_child(server, before, p) -> int:
     deadline = time.monotonic() + 120
     while len(server.served()) == before:

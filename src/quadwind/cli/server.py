@@ -225,10 +225,11 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
     )
     last = next_look = time.monotonic()
     served = 0
+    children: dict[int, socket.socket] = {}
     reason = "stopped"
     try:
         while True:
-            _reap()
+            _reap(children)
             if time.monotonic() - last > idle_minutes * 60:
                 reason = f"idle for {idle_minutes:g} min"
                 break
@@ -245,13 +246,15 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
             except TimeoutError:
                 continue
             last = time.monotonic()
-            with conn:
-                pid, argv = _answer(conn, srv)
-                if pid == "stop":
-                    break
-                if pid:
-                    served += 1
-                    print(f"quadwind serve: [{pid}] quadwind {argv}", file=out, flush=True)
+            pid, argv = _answer(conn, srv)
+            if isinstance(pid, int) and pid > 0:
+                children[pid] = conn  # kept, to report how the child ended (_reap)
+                served += 1
+                print(f"quadwind serve: [{pid}] quadwind {argv}", file=out, flush=True)
+                continue
+            conn.close()
+            if pid == "stop":
+                break
     except KeyboardInterrupt:
         reason = "interrupted"  # Ctrl-C, SIGTERM or SIGHUP
     finally:
@@ -261,7 +264,7 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
                 path.unlink()
         except OSError:
             pass
-        _reap(wait=True)
+        _reap(children, wait=True)
     print(f"quadwind serve: {reason}; {served} commands served", file=out, flush=True)
     return 0
 
@@ -290,11 +293,26 @@ def _answer(conn: socket.socket, srv: socket.socket) -> tuple:
             os.close(fd)
 
 
-def _reap(wait: bool = False) -> None:
+def _reap(children: dict, wait: bool = False) -> None:
+    """Collect finished children; tell the script of one that a signal killed.
+
+    A command that ends reports its own status; one killed by a signal (a crash, the OOM
+    killer, ``kill -9``) cannot, and the script then dies of the same signal, as the
+    command's own process would have.
+    """
     while True:
         try:
-            pid, _ = os.waitpid(-1, 0 if wait else os.WNOHANG)
+            pid, status = os.waitpid(-1, 0 if wait else os.WNOHANG)
         except ChildProcessError:
             return
         if pid == 0:
             return
+        conn = children.pop(pid, None)
+        if conn is None:
+            continue
+        with conn:
+            if os.WIFSIGNALED(status):
+                try:
+                    conn.sendall(f"signal {os.WTERMSIG(status)}\n".encode())
+                except OSError:  # the script is gone too
+                    pass
