@@ -143,16 +143,11 @@ def test_ctrl_c_reaches_the_served_command(server, tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.monotonic() + 120
-    while len(server.served()) == before:
-        assert time.monotonic() < deadline and p.poll() is None
-        time.sleep(0.1)
-    time.sleep(1.0)  # flying
+    child = _wait_for_child(server, before, p)  # flying
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
-    child = int(server.served()[-1].split("[", 1)[1].split("]", 1)[0])
     time.sleep(1.5)  # the server reaps its children once a second
     assert not Path(f"/proc/{child}").exists()
 
@@ -212,11 +207,21 @@ def test_a_command_killed_by_a_signal_kills_its_script_the_same_way(server, tmp_
 
 
 def _wait_for_child(server, before, p) -> int:
+    """The pid of the server's child for ``p``, once it runs the command.
+
+    The server logs the child when it forks it; the command starts only after the script's
+    "go", when the child starts the thread that watches the connection (a child killed
+    before that has run nothing, and the script would fly the command itself).
+    """
     deadline = time.monotonic() + 120
     while len(server.served()) == before:
         assert time.monotonic() < deadline and p.poll() is None
         time.sleep(0.1)
-    return int(server.served()[-1].split("[", 1)[1].split("]", 1)[0])
+    child = int(server.served()[-1].split("[", 1)[1].split("]", 1)[0])
+    while len(os.listdir(f"/proc/{child}/task")) < 2:
+        assert time.monotonic() < deadline and p.poll() is None
+        time.sleep(0.05)
+    return child
 
 
 def _state(pid: int) -> str:
