@@ -74,6 +74,17 @@ def server():
     s.close()
 
 
+@pytest.fixture
+def reaper():
+    """Kill, after the test, the scripts it started: a failed test must not leave one flying."""
+    started = []
+    yield started.append
+    for p in started:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
 def _bits(d: Path) -> dict:
     t = pq.read_table(d / "timeseries.parquet")
     return {c: t[c].to_numpy().view(np.int64) for c in t.column_names}
@@ -133,7 +144,7 @@ def test_another_environment_runs_without_the_server(server, tmp_path):
     assert srv.key(dict(server.env, QUADWIND_TRACEBACK="1")) == srv.key(server.env)
 
 
-def test_ctrl_c_reaches_the_served_command(server, tmp_path):
+def test_ctrl_c_reaches_the_served_command(server, tmp_path, reaper):
     before = len(server.served())
     p = subprocess.Popen(
         [sys.executable, "-m", "quadwind", "batch", "paper-s1", "--runs", "2000", "--out", "mc"],
@@ -143,6 +154,7 @@ def test_ctrl_c_reaches_the_served_command(server, tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
+    reaper(p)
     child = _wait_for_child(server, before, p)  # flying
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
@@ -165,7 +177,9 @@ def test_an_edit_of_any_package_file_changes_the_socket(monkeypatch, tmp_path):
     assert len({first, second, srv.key({})}) == 3
 
 
-def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(server, tmp_path):
+def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(
+    server, tmp_path, reaper
+):
     before = len(server.served())
     argv = [sys.executable, "-m", "quadwind", "batch", "paper-s1", "--runs", "4000", "--out"]
     # nohup: SIGHUP ignored by the script, so by its command too
@@ -177,6 +191,7 @@ def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(serve
         stderr=subprocess.PIPE,
         preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN),
     )
+    reaper(p)
     child = _wait_for_child(server, before, p)
     p.send_signal(signal.SIGHUP)
     time.sleep(1.0)
@@ -189,7 +204,7 @@ def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(serve
         time.sleep(0.2)
 
 
-def test_a_command_killed_by_a_signal_kills_its_script_the_same_way(server, tmp_path):
+def test_a_command_killed_by_a_signal_kills_its_script_the_same_way(server, tmp_path, reaper):
     before = len(server.served())
     argv = [sys.executable, "-m", "quadwind", "batch", "paper-s1", "--runs", "4000", "--out"]
     p = subprocess.Popen(
@@ -199,6 +214,7 @@ def test_a_command_killed_by_a_signal_kills_its_script_the_same_way(server, tmp_
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
+    reaper(p)
     child = _wait_for_child(server, before, p)
     os.kill(child, signal.SIGKILL)  # the OOM killer, say
     _, err = p.communicate(timeout=60)

@@ -169,10 +169,17 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
         text=True,
         start_new_session=True,
     )
+
+    # a chunk in place; not the hidden temporary file it is written to first (write_atomic),
+    # which pathlib's glob also matches and which the interrupt may remove
+    def chunks():
+        return [f for f in (out / "results").glob("*.parquet") if not f.name.startswith(".")]
+
     try:
-        deadline = time.monotonic() + 120
-        while not list((out / "results").glob("*.parquet")) and time.monotonic() < deadline:
+        deadline = time.monotonic() + 300  # a cold cache compiles the kernel first
+        while not chunks():
             assert p.poll() is None, p.stderr.read()
+            assert time.monotonic() < deadline, "no chunk finished"
             time.sleep(0.1)
         os.killpg(p.pid, signal.SIGINT)
         err = p.communicate(timeout=60)[1]
@@ -185,7 +192,7 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
     lines = err.splitlines()
     assert lines[-1] == "quadwind: interrupted" and len(lines) == 2, err
     assert lines[0].startswith("study small")
-    done = len(list((out / "results").glob("*.parquet")))
+    done = len(chunks())
     assert 1 <= done < 200  # the finished chunks are kept for the rerun
 
 
