@@ -180,19 +180,9 @@ def test_an_edit_of_any_package_file_changes_the_socket(monkeypatch, tmp_path):
 def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(
     server, tmp_path, reaper
 ):
-    before = len(server.served())
-    argv = [sys.executable, "-m", "quadwind", "batch", "paper-s1", "--runs", "4000", "--out"]
     # nohup: SIGHUP ignored by the script, so by its command too
-    p = subprocess.Popen(
-        [*argv, "h", "--no-progress"],
-        env=server.env,
-        cwd=tmp_path,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN),
-    )
-    reaper(p)
-    child = _wait_for_child(server, before, p)
+    nohup = {"preexec_fn": lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN)}
+    p, child = _long_batch(server, tmp_path, reaper, **nohup)
     p.send_signal(signal.SIGHUP)
     time.sleep(1.0)
     assert p.poll() is None and Path(f"/proc/{child}").exists()  # both still flying
@@ -205,21 +195,27 @@ def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(
 
 
 def test_a_command_killed_by_a_signal_kills_its_script_the_same_way(server, tmp_path, reaper):
-    before = len(server.served())
-    argv = [sys.executable, "-m", "quadwind", "batch", "paper-s1", "--runs", "4000", "--out"]
-    p = subprocess.Popen(
-        [*argv, "k", "--no-progress"],
-        env=server.env,
-        cwd=tmp_path,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    reaper(p)
-    child = _wait_for_child(server, before, p)
+    p, child = _long_batch(server, tmp_path, reaper)
     os.kill(child, signal.SIGKILL)  # the OOM killer, say
     _, err = p.communicate(timeout=60)
     assert p.returncode == -signal.SIGKILL, err  # as a direct run's process would
     assert b"Traceback" not in err
+
+
+def _long_batch(server, cwd, reaper, **popen) -> tuple[subprocess.Popen, int]:
+    """Start a served batch of minutes; the script's process and the server's child."""
+    before = len(server.served())
+    argv = ["batch", "paper-s1", "--runs", "4000", "--out", "mc", "--no-progress"]
+    p = subprocess.Popen(
+        [sys.executable, "-m", "quadwind", *argv],
+        env=server.env,
+        cwd=cwd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        **popen,
+    )
+    reaper(p)
+    return p, _wait_for_child(server, before, p)
 
 
 def _wait_for_child(server, before, p) -> int:
