@@ -22,10 +22,12 @@ PACKAGE = Path(__file__).resolve().parent
 STAMP = "quadwind-code.stamp"
 
 
-def _digest(paths) -> str:
+def digest(paths, root: Path | None = None) -> str:
+    """A hash of the files ``paths``: their names relative to ``root`` and their bytes."""
+    root = PACKAGE if root is None else root
     h = hashlib.sha256()
     for p in sorted(paths):
-        h.update(str(p.relative_to(PACKAGE)).encode())
+        h.update(str(p.relative_to(root)).encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
 
@@ -33,7 +35,7 @@ def _digest(paths) -> str:
 @lru_cache(maxsize=1)
 def code_fingerprint() -> str:
     """Hash of every Python source file of the package."""
-    return _digest(PACKAGE.rglob("*.py"))
+    return digest(PACKAGE.rglob("*.py"))
 
 
 # what marks a file whose code ends up in machine code: jitted functions, and the numba
@@ -49,7 +51,7 @@ def jitted_files() -> list[Path]:
 @lru_cache(maxsize=1)
 def jitted_fingerprint() -> str:
     """Hash of :func:`jitted_files`."""
-    return _digest(jitted_files())
+    return digest(jitted_files())
 
 
 def cache_root() -> Path:

@@ -52,7 +52,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..fingerprint import PACKAGE
+from ..fingerprint import PACKAGE, digest
 
 # settings numba, the BLAS and Python read once, when they start: a server started under
 # others must not run the command
@@ -65,12 +65,8 @@ POSIX = hasattr(os, "fork") and hasattr(socket, "send_fds") and hasattr(socket, 
 
 
 def _package_digest() -> str:
-    h = hashlib.sha256(str(PACKAGE.resolve()).encode())
-    for p in sorted(PACKAGE.rglob("*")):
-        if p.is_file() and "__pycache__" not in p.parts:
-            h.update(f"\0{p.relative_to(PACKAGE)}\0".encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()
+    files = [p for p in PACKAGE.rglob("*") if p.is_file() and "__pycache__" not in p.parts]
+    return f"{PACKAGE.resolve()}\0{digest(files, PACKAGE)}"
 
 
 def _cgroup() -> str:
@@ -238,6 +234,14 @@ def _umask() -> int:
     return mask
 
 
+def _any_socket() -> bool:
+    """Whether any server's socket is there: without one, nothing is hashed at start-up."""
+    try:
+        return any(e.name.endswith(".sock") for e in os.scandir(serve_dir()))
+    except OSError:
+        return False
+
+
 def _stops_background_writers() -> bool:
     """Whether a terminal among stdout and stderr stops writers outside its foreground."""
     import termios
@@ -264,7 +268,7 @@ def forward(argv: list[str]) -> int | None:
     """
     if os.environ.get("QUADWIND_SERVER") == "off" or (argv and argv[0] == "serve"):
         return None
-    if not POSIX or _stops_background_writers():
+    if not POSIX or not _any_socket() or _stops_background_writers():
         return None
     try:
         s = connect(socket_path())
