@@ -151,7 +151,8 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
     # a terminal's Ctrl-C reaches the whole process group: the client and its workers
     src = _write(
         tmp_path / "long.toml",
-        SMALL.replace("seeds = 3", "seeds = 200")
+        # long enough that it is still running when the Ctrl-C comes, on an idle machine too
+        SMALL.replace("seeds = 3", "seeds = 3000")
         .replace('controller.kind = ["rsmc", "pd"]', 'controller.kind = ["pd"]')
         .replace('"simulation.duration" = 5.0', '"simulation.duration" = 2.0'),
     )
@@ -168,6 +169,9 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        # a terminal's process gets SIGINT; one started in the background of a shell script
+        # (as this test may be) ignores it from birth, and then so does the sweep, rightly
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
     # a chunk in place; not the hidden temporary file it is written to first (write_atomic),
@@ -193,7 +197,32 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
     assert lines[-1] == "quadwind: interrupted" and len(lines) == 2, err
     assert lines[0].startswith("study small")
     done = len(chunks())
-    assert 1 <= done < 200  # the finished chunks are kept for the rerun
+    assert 1 <= done < 3000  # the finished chunks are kept for the rerun
+
+
+def test_local_workers_drop_only_the_logs_of_a_closing_scheduler(caplog):
+    # the race behind a Ctrl-C traceback: a heartbeat in flight as the local scheduler closes
+    import logging
+
+    from quadwind.runs.sweep import cluster
+
+    log = logging.getLogger("distributed.worker")
+    before = list(log.filters)
+    old = signal.getsignal(signal.SIGINT)
+    try:
+        cluster.dask_setup(None)
+        with caplog.at_level(logging.WARNING, logger="distributed.worker"):
+            try:
+                raise OSError("Stream is closed")
+            except OSError:
+                log.exception("Failed to communicate with scheduler during heartbeat.")
+            log.warning("Scheduler was unaware of this worker; shutting down.")
+            log.error("Could not find data: %s", ["x"])
+    finally:
+        signal.signal(signal.SIGINT, old)
+        log.filters[:] = before
+        logging.getLogger("distributed.worker.state_machine").filters.clear()
+    assert [r.getMessage() for r in caplog.records] == ["Could not find data: ['x']"]
 
 
 BAD = {

@@ -124,7 +124,22 @@ def dask_setup(worker) -> None:
     # closing a worker mid-chunk (Ctrl-C, a stopped sweep) cancels its running task, which
     # Dask reports as a warning; the client has said what happened
     logging.getLogger("distributed.worker.state_machine").addFilter(_not_cancelled)
+    # the local scheduler lives in the client's process, so it goes away only when the
+    # client closes the cluster or dies, and the client says which; a heartbeat that was in
+    # flight as it closed logs a traceback (seen after a sweep's Ctrl-C in a fresh-clone suite)
+    logging.getLogger("distributed.worker").addFilter(_not_scheduler_gone)
 
 
 def _not_cancelled(record: logging.LogRecord) -> bool:
     return not record.getMessage().endswith("ended with CancelledError")
+
+
+# what a worker logs when its scheduler closed under it (distributed.worker.Worker.heartbeat)
+_SCHEDULER_GONE = (
+    "Failed to communicate with scheduler during heartbeat.",
+    "Scheduler was unaware of this worker; shutting down.",
+)
+
+
+def _not_scheduler_gone(record: logging.LogRecord) -> bool:
+    return record.getMessage() not in _SCHEDULER_GONE
