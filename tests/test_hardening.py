@@ -258,6 +258,26 @@ def test_4_sweep_force_never_overwrites_a_users_figure(name, tmp_path, capsys):
     assert (d / name).read_text() == "mine"
 
 
+def test_a_users_file_under_one_of_our_names_is_ours_only_after_an_interruption(tmp_path):
+    def ours(rel):
+        return rel.endswith(".png")
+
+    d = tmp_path / "figs"
+    d, foreign, _ = outdir.open_dir(d, "figures", None, ours=ours)
+    (d / "path.png").write_text("ours")
+    outdir.finish_dir(d, "figures", foreign)
+    # after a finished command, an unlisted file is the user's, though named like ours
+    (d / "wind.png").write_text("the user's")
+    with pytest.raises(ConfigError, match="wind.png, which quadwind did not write"):
+        outdir.open_dir(d, "figures", None, ours=ours)
+    (d / "wind.png").unlink()
+    # a command killed after it wrote a file and before it listed it: the file is ours
+    outdir.open_dir(d, "figures", None, ours=ours)
+    (d / "rotors.png").write_text("ours, not listed yet")
+    _, foreign, _ = outdir.open_dir(d, "figures", None, ours=ours)
+    assert foreign == set()
+
+
 # --------------------------------------------------------------------------------------
 # 6: dangerous and unwritable targets, refused before the flight
 

@@ -323,7 +323,7 @@ def _in_marked_subdir(root: Path, rel: str) -> bool:
 
 
 def open_dir(
-    out, kind: str, force: bool, what: str = "--out", ours=None
+    out, kind: str, force: bool | None, what: str = "--out", ours=None
 ) -> tuple[Path, set[str], dict]:
     """Check and claim a directory that a command fills in place (reproduce, sweep).
 
@@ -331,10 +331,13 @@ def open_dir(
     (unless ``force``: then only files quadwind writes are touched), and a directory of
     another kind of output.  Creates ``out`` and marks it ``state = "running"``.
 
+    ``force=None`` is a command without ``--force`` (plot, compare): the refusal does not
+    offer it.
+
     Returns the resolved path, the files that are not ours (never to be deleted: those the
     marker recorded as foreign when quadwind first wrote here, and any file since that is
-    neither listed, nor in a marked subdirectory, nor named as ours by ``ours(rel_path)``),
-    and the previous marker (``{}`` if none).
+    neither listed, nor in a marked subdirectory, nor, after an interrupted command, named
+    as ours by ``ours(rel_path)``), and the previous marker (``{}`` if none).
     """
     out = check_target(out, what)
     old = (marker_data(out) if out.is_dir() else None) or {}
@@ -350,17 +353,25 @@ def open_dir(
     if nonempty and not old and not force and not all_ours:
         raise ConfigError(
             f"{what} {out}: directory exists, is not empty and was not written by quadwind; "
-            "choose another directory, or --force to write into it (files quadwind did not "
-            "write are never deleted)"
+            + (
+                "give a new folder (files quadwind did not write are never overwritten)"
+                if force is None
+                else "choose another directory, or --force to write into it (files quadwind "
+                "did not write are never deleted)"
+            )
         )
     out.mkdir(parents=True, exist_ok=True)
     clean_stale(out)  # the half-written files of a killed run (write_atomic's .tmp-PID-*)
     listed = set(old.get("files", []))
     foreign = set(old.get("foreign", [])) & _files(out)
+    # a finished command listed every file it wrote, so an unlisted file is the user's even
+    # where quadwind would put one of its own (a figure's name); an interrupted one may have
+    # written files it had not listed yet
+    interrupted = old.get("state") == "running"
     for rel in _files(out) - listed - foreign:
         if _in_marked_subdir(out, rel):
             continue  # a run directory of ours
-        if not (old and ours is not None and ours(rel)):
+        if not (interrupted and ours is not None and ours(rel)):
             foreign.add(rel)
     # --force writes beside a user's files, never over them
     clash = sorted(rel for rel in foreign if ours is not None and ours(rel))

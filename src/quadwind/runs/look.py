@@ -134,11 +134,6 @@ def claim(out, kind: str, ours):
     from .. import outdir
 
     p = outdir.check_target(out)
-    if p.is_dir() and any(p.iterdir()) and outdir.marker_data(p) is None:
-        raise ConfigError(
-            f"--out {p}: exists, is not empty and was not written by quadwind; give a new "
-            "folder (files quadwind did not write are never overwritten)"
-        )
     p.mkdir(parents=True, exist_ok=True, mode=outdir.dir_mode())
     fd = os.open(p, os.O_RDONLY)
     try:
@@ -153,7 +148,7 @@ def claim(out, kind: str, ours):
                 f"--out {p}: another quadwind command is writing into it; wait for it to "
                 "finish, or give another folder"
             ) from None
-        p, foreign, _ = outdir.open_dir(p, kind, False, ours=ours)
+        p, foreign, _ = outdir.open_dir(p, kind, None, ours=ours)
         yield p, foreign
         outdir.finish_dir(p, kind, foreign)
     finally:
