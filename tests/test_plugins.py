@@ -325,3 +325,16 @@ def test_a_study_naming_plugins_needs_allow_plugins(user_dir, tmp_path):
     out = tmp_path / "out"
     assert main(["sweep", str(study), "--out", str(out), "--no-progress"]) == 2
     assert not out.exists()
+
+
+@pytest.mark.parametrize("stem", ["1st-path", "\ufb01le path"])
+def test_a_plugin_file_name_need_not_be_an_identifier(tmp_path, stem):
+    from quadwind import plugins
+    from quadwind.dispatch import _imports
+    from quadwind.models import get
+
+    name = "named-" + str(len(stem))
+    (tmp_path / f"{stem}.py").write_text(PATH_V1.replace("probe-path", name))
+    plugins.load_file(tmp_path / f"{stem}.py")
+    # the generated flight kernel imports the model's functions by their module's name
+    exec("\n".join(_imports({"trajectory": get("trajectory", name)})), {})

@@ -37,7 +37,11 @@ def _digest(data: bytes) -> str:
 
 
 def _module_name(stem: str, digest: str) -> str:
-    safe = re.sub(r"\W", "_", stem) or "plugin"
+    # the generated flight kernel imports the plug-in by this name: it must be an identifier
+    # ("1st.py"; and ASCII: an import statement normalises a non-ASCII name, sys.modules not)
+    safe = re.sub(r"\W", "_", stem, flags=re.ASCII) or "plugin"
+    if safe[0].isdigit():
+        safe = f"plugin_{safe}"
     return f"{PACKAGE}.{safe}_{digest}"
 
 
