@@ -338,3 +338,25 @@ def test_a_plugin_file_name_need_not_be_an_identifier(tmp_path, stem):
     plugins.load_file(tmp_path / f"{stem}.py")
     # the generated flight kernel imports the model's functions by their module's name
     exec("\n".join(_imports({"trajectory": get("trajectory", name)})), {})
+
+
+@pytest.mark.parametrize(
+    "build, says",
+    [
+        ("raise ValueError('radius must be > 0')", "build raised ValueError: radius must be > 0"),
+        ("return {'z': 5.0}", "build returned a dict; it must return a NamedTuple"),
+    ],
+)
+def test_a_plugin_build_that_fails_is_one_line_before_any_flight(tmp_path, capsys, build, says):
+    name = f"bad-build-{len(build)}"  # one model name per file: this process keeps both
+    plugin = tmp_path / "bad_build.py"
+    plugin.write_text(PATH_V1.replace("return P(HEIGHT)", build).replace("probe-path", name))
+    sets = [f"trajectory.kind={name}", "controller.kind=pd"]
+    with pytest.raises(quadwind.ConfigError, match=f"bad_build.py: trajectory model '{name}'"):
+        quadwind.load("hover", sets, plugins=[str(plugin)])
+    out = tmp_path / "out"
+    argv = ["run", "hover", "--plugin", str(plugin), "--out", str(out)]
+    assert main([*argv, "--set", sets[0], "--set", sets[1]]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "bad_build.py" in err and says in err and "internal" not in err
+    assert not out.exists()

@@ -13,6 +13,7 @@ import hashlib
 import json
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -56,7 +57,8 @@ def inertia(vc) -> tuple:
 def geometry(cfg: Config) -> tuple[tuple, tuple]:
     """Rotor positions (B, m) and drag-torque signs from the selected geometry model."""
     geo = cfg.selected("vehicle")
-    positions, spin = geo.build(Context(cfg), cfg.models.get(geo.table))
+    with plugin_code(geo, "build"):
+        positions, spin = geo.build(Context(cfg), cfg.models.get(geo.table))
     positions = tuple(_f3(p) for p in positions)
     spin = _f3(spin)
     if len(positions) != len(spin) or len(positions) < 4 or any(len(p) != 3 for p in positions):
@@ -205,10 +207,43 @@ def build_sim(cfg: Config, angles: bool = True) -> Sim:
     )
 
 
+@contextmanager
+def plugin_code(spec, what: str):
+    """Run a plug-in model's Python code (its ``build``, ``memory``): its bug is one line.
+
+    What a user's file raises is an error in the input (exit 2), not quadwind's: it names
+    the file, the model and the exception.  A built-in model's exception is left alone.
+    """
+    try:
+        yield
+    except ConfigError:
+        raise
+    except Exception as exc:
+        if spec.source.get("builtin", True):
+            raise
+        raise ConfigError(
+            f"plug-in {spec.source.get('file')}: {spec.family} model {spec.name!r}: {what} "
+            f"raised {type(exc).__name__}: {exc}"
+        ) from None
+
+
 def build_model(cfg: Config, family: str, plant=None, model=None):
     """The parameter bundle of the model ``cfg`` selects in ``family``."""
     spec = cfg.selected(family)
-    return spec.build(Context(cfg, plant, model), cfg.models.get(spec.table))
+    with plugin_code(spec, "build"):
+        bundle = spec.build(Context(cfg, plant, model), cfg.models.get(spec.table))
+    if not spec.source.get("builtin", True):
+        import numba
+
+        try:  # the kernel's argument: a bundle numba cannot type fails its compile, obscurely
+            numba.typeof(bundle)
+        except ValueError:
+            raise ConfigError(
+                f"plug-in {spec.source.get('file')}: {spec.family} model {spec.name!r}: build "
+                f"returned a {type(bundle).__name__}; it must return a NamedTuple of floats, "
+                "ints, bools and tuples of floats"
+            ) from None
+    return bundle
 
 
 def hover_speed(cfg: Config) -> float:
@@ -296,8 +331,9 @@ def kernel_args(cfg: Config, angles: bool = True) -> KernelArgs:
         )
     cspec = cfg.selected("controller")
     cp = build_model(cfg, "controller", veh, cveh)
-    mem0 = cspec.memory(cp) if callable(cspec.memory) else cspec.memory
-    mem0 = tuple(float(v) for v in mem0)
+    with plugin_code(cspec, "memory"):
+        mem0 = cspec.memory(cp) if callable(cspec.memory) else cspec.memory
+        mem0 = tuple(float(v) for v in mem0)
     tp = build_model(cfg, "trajectory", veh, cveh)
     return KernelArgs(
         veh=veh,
