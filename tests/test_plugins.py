@@ -360,3 +360,29 @@ def test_a_plugin_build_that_fails_is_one_line_before_any_flight(tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "bad_build.py" in err and says in err and "internal" not in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "edit, says",
+    [
+        (("return P(HEIGHT)", "return P(HEIGHT)\n\n\ndef lift(t):\n    return t"), "line 21"),
+        (("def desired(p, t):", "def desired(p, t, extra):"), "signature"),
+    ],
+    ids=["python-function", "signature"],
+)
+def test_a_plugin_numba_cannot_compile_is_one_line(tmp_path, capsys, edit, says):
+    # a plain Python helper called from the jitted function; a signature the loop cannot call
+    name = f"uncompilable-{len(says)}"
+    text = PATH_V1.replace(*edit).replace("probe-path", name).replace("0.5 * t", "lift(t)")
+    plugin = tmp_path / "uncompilable.py"
+    plugin.write_text(text if "lift(t):" in text else text.replace("lift(t)", "t"))
+    sets = [f"trajectory.kind={name}", "controller.kind=pd", "simulation.duration=0.1"]
+    cfg = quadwind.load("hover", sets, plugins=[str(plugin)])
+    with pytest.raises(quadwind.ConfigError, match=f"uncompilable.py.*{name!r}: numba cannot"):
+        quadwind.simulate(cfg)
+    out = tmp_path / "out"
+    argv = ["run", "hover", "--plugin", str(plugin), "--out", str(out)]
+    assert main([*argv, *(a for s in sets for a in ("--set", s))]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after "compiling flight kernels"
+    assert "uncompilable.py" in err and says in err and "internal error" not in err
+    assert not out.exists()

@@ -16,6 +16,7 @@ import os
 import re
 import sys
 import types
+from contextlib import contextmanager
 from pathlib import Path
 
 from .fingerprint import cache_root
@@ -123,3 +124,47 @@ def files_of(cfg) -> list[str]:
         if not src.get("builtin") and src.get("file"):
             out.append(str(Path(src["file"]).resolve()))
     return list(dict.fromkeys(out))
+
+
+def _numba_summary(exc: Exception) -> str:
+    """The line of a numba error that says what is wrong, not the pipeline stage it was in."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    for i, line in enumerate(lines):
+        if not line.startswith(("Failed in ", "During: ")):
+            if line.endswith(":") and i + 1 < len(lines):  # "... found for signature:"
+                line = f"{line} {lines[i + 1]}"
+            return line[:300]
+    return type(exc).__name__
+
+
+@contextmanager
+def compiling(specs):
+    """Compile (or run) the kernel of the models ``specs``: a plug-in numba refuses is one line.
+
+    numba's typing error of a plug-in's function (a wrong signature, a Python object numba
+    cannot compile, a result of the wrong shape) surfaces deep in the generated kernel; it
+    is the user's input, not quadwind's bug: a :class:`ConfigError` naming the plug-in
+    files (the one whose code numba points at, if it does) and numba's reason.
+    """
+    try:
+        yield
+    except Exception as exc:
+        from numba.core.errors import NumbaError
+
+        users = [s for s in specs if not s.source.get("builtin", True)]
+        if not users or not isinstance(exc, NumbaError):
+            raise
+        text = str(exc)
+        blamed = []
+        for spec in users:
+            copy = getattr(sys.modules.get(spec.source.get("module", "")), "__file__", None)
+            m = copy and re.search(rf'{re.escape(Path(copy).name)}", line (\d+)', text)
+            if m:
+                blamed.append(f"{spec.source.get('file')} (line {m.group(1)})")
+        if not blamed:
+            blamed = [str(s.source.get("file")) for s in users]
+        models = ", ".join(f"{s.family} model {s.name!r}" for s in users)
+        raise ConfigError(
+            f"plug-in {', '.join(dict.fromkeys(blamed))}: {models}: numba cannot compile it: "
+            f"{_numba_summary(exc)} (NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback)"
+        ) from None

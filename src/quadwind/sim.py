@@ -19,10 +19,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import memory
+from . import memory, plugins
 from . import metrics as metrics_mod
 from .config import Config, ConfigError
-from .dispatch import announce_if_compiling, compile_guard, flight_kernel
+from .dispatch import FLIGHT_FAMILIES, announce_if_compiling, compile_guard, flight_kernel
 from .kernels import log as log_mod
 from .kernels.attitude import feedforward_state
 from .kernels.params import Aero, Disturbance, Layout, Sim, Vehicle
@@ -623,7 +623,8 @@ def run_kernel(cfg: Config, seed_seq=None, log: np.ndarray | None = None, angles
     if log is None:
         log = np.empty((n_log_rows(cfg), args.lay.ncol))
     fn = flight_kernel(cfg)
-    with compile_guard(fn):  # another process compiling it: wait, then load its machine code
+    specs = [cfg.selected(f) for f in FLIGHT_FAMILIES]
+    with compile_guard(fn), plugins.compiling(specs):  # another process compiling it: wait
         announce_if_compiling(fn)
         code, nrow, fail_time = fn(*args, rng, nbuf, log)
     return log[:nrow], status_of(code, fail_time)

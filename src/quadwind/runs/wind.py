@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import memory
+from .. import memory, plugins
 from ..config import Config, ConfigError, SimulationConfig
 from ..dispatch import compile_guard, wind_sampler
 
@@ -81,7 +81,9 @@ def wind_record(cfg: Config, height: float) -> np.ndarray:
     gusts = build_gusts(cfg)
     rng, nbuf = turbulence_rng(cfg)
     fn = wind_sampler(cfg)
-    with compile_guard(fn):  # like a flight's kernel: one process compiles, the others load
+    specs = [cfg.selected("wind"), cfg.selected("turbulence")]
+    # like a flight's kernel: one process compiles, the others load
+    with compile_guard(fn), plugins.compiling(specs):
         fn(wp, qp, gusts, float(height), s.dt, s.n_steps, rng, nbuf, out)
     return out
 
