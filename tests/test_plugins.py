@@ -386,3 +386,30 @@ def test_a_plugin_numba_cannot_compile_is_one_line(tmp_path, capsys, edit, says)
     err = capsys.readouterr().err.strip().splitlines()[-1]  # after "compiling flight kernels"
     assert "uncompilable.py" in err and says in err and "internal error" not in err
     assert not out.exists()
+
+
+def test_a_plugin_cannot_take_a_builtin_name(tmp_path):
+    # a fresh process, where the built-in models are not loaded yet when the plug-in registers
+    (tmp_path / "my_circle.py").write_text(PATH_V1.replace("probe-path", "circle"))
+    code = (
+        "import sys, quadwind\n"
+        "from quadwind.models import names\n"
+        "sys.path.insert(0, sys.argv[1])\n"
+        "try:\n"
+        "    import my_circle\n"
+        "except quadwind.ConfigError as exc:\n"
+        "    print('refused:', exc)\n"
+        "cfg = quadwind.load('hover')\n"
+        "print(cfg.selected('trajectory').source['module'], names('trajectory'))\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-2000:]
+    refused, loaded = p.stdout.strip().splitlines()
+    assert "'circle' is already registered by quadwind.models.trajectories.circle" in refused
+    assert loaded.startswith("quadwind.models.trajectories.hover") and "'figure8'" in loaded
+    argv = ["run", "hover", "--plugin", str(tmp_path / "my_circle.py"), "--out", "o"]
+    p = subprocess.run(
+        [sys.executable, "-m", "quadwind", *argv], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert p.returncode == 2 and p.stderr.count("\n") == 1, p.stderr
+    assert "my_circle.py" in p.stderr and "quadwind.models.trajectories.circle" in p.stderr

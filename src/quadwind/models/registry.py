@@ -244,14 +244,19 @@ def register(spec: _Spec) -> _Spec:
             raise ConfigError(f"{fam} model {spec.name!r}: column {col[0]!r} is taken")
         seen.add(col[0])
     source = _source_of(module)
+    if not source["builtin"]:
+        # the built-in names first: loaded after a plug-in taking one, they failed instead,
+        # and left the plug-in's model in the built-in's place
+        _load_builtins()
     old = _REGISTRY[fam].get(spec.name)
     if (
         old is not None
         and old.source.get("module") != module
         and (source["builtin"] or old.source.get("sha256") != source.get("sha256"))
     ):  # the same file loaded twice (imported, and as a --plugin) is no conflict
+        by = old.source.get("module") if old.source.get("builtin") else old.source.get("file")
         raise ConfigError(
-            f"{fam} model {spec.name!r} is already registered by {old.source.get('module')}"
+            f"{fam} model {spec.name!r} is already registered by {by}; give yours another name"
         )
     object.__setattr__(spec, "source", source)
     _REGISTRY[fam][spec.name] = spec
