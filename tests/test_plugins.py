@@ -413,3 +413,24 @@ def test_a_plugin_cannot_take_a_builtin_name(tmp_path):
     )
     assert p.returncode == 2 and p.stderr.count("\n") == 1, p.stderr
     assert "my_circle.py" in p.stderr and "quadwind.models.trajectories.circle" in p.stderr
+
+
+def test_an_edited_plugin_loads_again_in_the_same_process(tmp_path):
+    from quadwind import plugins
+
+    plugin = tmp_path / "edited.py"
+    plugin.write_text(PATH_V1.replace("probe-path", "edited-path"))
+    sets = ["trajectory.kind=edited-path"]
+    assert quadwind.load("hover", sets, plugins=[str(plugin)]).selected("trajectory").build(
+        None, None
+    ) == (5.0,)
+    plugin.write_text(PATH_V1.replace("probe-path", "edited-path").replace("= 5.0", "= 7.0"))
+    cfg = quadwind.load("hover", sets, plugins=[str(plugin)])  # a notebook's second cell
+    assert cfg.selected("trajectory").build(None, None) == (7.0,)
+    # another file of the same name, elsewhere, that takes the name is refused, naming both
+    (tmp_path / "other").mkdir()
+    twin = tmp_path / "other" / "edited.py"
+    twin.write_text(PATH_V1.replace("probe-path", "edited-path").replace("= 5.0", "= 9.0"))
+    with pytest.raises(quadwind.ConfigError, match="already registered by") as err:
+        plugins.load_file(twin)
+    assert str(twin) in str(err.value) and str(plugin) in str(err.value)

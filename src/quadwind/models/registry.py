@@ -218,8 +218,8 @@ def _check_function(spec: _Spec, role: str) -> None:
 def register(spec: _Spec) -> _Spec:
     """Add a model to its family's registry and return it.
 
-    Registering the same name again from the same module (a re-import) replaces it;
-    a name taken by another module is an error.
+    Registering the same name again from the same module or file (a re-import, an edited
+    plug-in loaded again) replaces it; a name taken by another file is an error.
     """
     fam = spec.family
     if fam not in FAMILIES or not isinstance(spec, _SPECS[fam]):
@@ -253,7 +253,8 @@ def register(spec: _Spec) -> _Spec:
         old is not None
         and old.source.get("module") != module
         and (source["builtin"] or old.source.get("sha256") != source.get("sha256"))
-    ):  # the same file loaded twice (imported, and as a --plugin) is no conflict
+        and (old.source.get("builtin") or old.source.get("file") != source.get("file"))
+    ):  # the same file loaded twice (imported, and as a --plugin), or edited, is no conflict
         by = old.source.get("module") if old.source.get("builtin") else old.source.get("file")
         raise ConfigError(
             f"{fam} model {spec.name!r} is already registered by {by}; give yours another name"
