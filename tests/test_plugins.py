@@ -434,3 +434,18 @@ def test_an_edited_plugin_loads_again_in_the_same_process(tmp_path):
     with pytest.raises(quadwind.ConfigError, match="already registered by") as err:
         plugins.load_file(twin)
     assert str(twin) in str(err.value) and str(plugin) in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "text, says",
+    [
+        ("import math\n\ndef f(:\n    pass\n", "(line 3): SyntaxError: invalid syntax"),
+        ("def f():\n    raise ValueError('my bug')\n\n\nf()\n", "(line 2): ValueError: my bug"),
+    ],
+    ids=["syntax", "raises"],
+)
+def test_a_broken_plugin_names_its_own_line(tmp_path, capsys, text, says):
+    (tmp_path / "broken.py").write_text(text)
+    assert main(["models", "--plugin", str(tmp_path / "broken.py")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"quadwind: error: plug-in {tmp_path / 'broken.py'} {says}"  # not the cache's

@@ -15,6 +15,7 @@ import importlib.util
 import os
 import re
 import sys
+import traceback
 import types
 from contextlib import contextmanager
 from pathlib import Path
@@ -76,9 +77,14 @@ def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
         raise ConfigError(f"plug-in {origin}: {exc}") from None
     except Exception as exc:  # a user's file: say what broke, in one line
         del sys.modules[name]
-        line = getattr(exc, "lineno", None)
+        line, msg = getattr(exc, "lineno", None), str(exc)
+        if isinstance(exc, SyntaxError) and exc.filename == str(path):
+            msg = exc.msg  # without the name of the cache's copy and the line, said below
+        else:  # the deepest line of the file itself that the exception came through
+            tb = traceback.extract_tb(exc.__traceback__)
+            line = next((f.lineno for f in reversed(tb) if f.filename == str(path)), line)
         where = f" (line {line})" if line else ""
-        raise ConfigError(f"plug-in {origin}{where}: {type(exc).__name__}: {exc}") from None
+        raise ConfigError(f"plug-in {origin}{where}: {type(exc).__name__}: {msg}") from None
     _LOADED[digest] = mod
     return mod
 
