@@ -449,3 +449,15 @@ def test_a_broken_plugin_names_its_own_line(tmp_path, capsys, text, says):
     assert main(["models", "--plugin", str(tmp_path / "broken.py")]) == 2
     err = capsys.readouterr().err.strip()
     assert err == f"quadwind: error: plug-in {tmp_path / 'broken.py'} {says}"  # not the cache's
+
+
+def test_a_plugin_raising_in_flight_is_one_line(tmp_path, capsys):
+    plugin = tmp_path / "divides.py"
+    plugin.write_text(PATH_V1.replace("probe-path", "divides").replace("0.5 * t", "0.5 / (t - t)"))
+    out = tmp_path / "out"
+    argv = ["run", "hover", "--plugin", str(plugin), "--out", str(out), "--set"]
+    argv += ["trajectory.kind=divides", "--set", "controller.kind=pd"]
+    assert main([*argv, "--set", "simulation.duration=0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after "compiling flight kernels"
+    assert "divides.py" in err and "raised ZeroDivisionError" in err and "internal" not in err
+    assert not out.exists()

@@ -150,7 +150,9 @@ def compiling(specs):
     numba's typing error of a plug-in's function (a wrong signature, a Python object numba
     cannot compile, a result of the wrong shape) surfaces deep in the generated kernel; it
     is the user's input, not quadwind's bug: a :class:`ConfigError` naming the plug-in
-    files (the one whose code numba points at, if it does) and numba's reason.
+    files (the one whose code numba points at, if it does) and numba's reason.  So is an
+    exception raised while the kernel runs (a division by zero, an index out of range):
+    the built-in models raise none, and numba's machine code says not where it came from.
     """
     try:
         yield
@@ -158,8 +160,15 @@ def compiling(specs):
         from numba.core.errors import NumbaError
 
         users = [s for s in specs if not s.source.get("builtin", True)]
-        if not users or not isinstance(exc, NumbaError):
+        if not users or isinstance(exc, MemoryError | OSError):
             raise
+        models = ", ".join(f"{s.family} model {s.name!r}" for s in users)
+        if not isinstance(exc, NumbaError):
+            raise ConfigError(
+                f"plug-in {', '.join(str(s.source.get('file')) for s in users)}: {models}: "
+                f"its code raised {type(exc).__name__} in the flight: {exc} "
+                "(NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback)"
+            ) from None
         text = str(exc)
         blamed = []
         for spec in users:
@@ -169,7 +178,6 @@ def compiling(specs):
                 blamed.append(f"{spec.source.get('file')} (line {m.group(1)})")
         if not blamed:
             blamed = [str(s.source.get("file")) for s in users]
-        models = ", ".join(f"{s.family} model {s.name!r}" for s in users)
         raise ConfigError(
             f"plug-in {', '.join(dict.fromkeys(blamed))}: {models}: numba cannot compile it: "
             f"{_numba_summary(exc)} (NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback)"
