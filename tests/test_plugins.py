@@ -461,3 +461,16 @@ def test_a_plugin_raising_in_flight_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()[-1]  # after "compiling flight kernels"
     assert "divides.py" in err and "raised ZeroDivisionError" in err and "internal" not in err
     assert not out.exists()
+
+
+def test_a_plugin_that_registers_nothing_or_is_missing_says_so(tmp_path, monkeypatch, capsys):
+    (tmp_path / "forgot.py").write_text(PATH_V1.split("register(Trajectory")[0])
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    for name, says in (
+        ("../forgot.py", "forgot.py: registers no model"),
+        ("forgot.py", f"forgot.py: no such file ({tmp_path / 'elsewhere' / 'forgot.py'})"),
+    ):
+        assert main(["models", "--plugin", name]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and says in err, err

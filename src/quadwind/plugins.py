@@ -85,6 +85,14 @@ def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
             line = next((f.lineno for f in reversed(tb) if f.filename == str(path)), line)
         where = f" (line {line})" if line else ""
         raise ConfigError(f"plug-in {origin}{where}: {type(exc).__name__}: {msg}") from None
+    from .models.registry import all_models
+
+    if not any(s.source.get("module") == name for specs in all_models().values() for s in specs):
+        del sys.modules[name]  # a forgotten register(): else "unknown model" sends to --plugin
+        raise ConfigError(
+            f"plug-in {origin}: registers no model; a model file ends with "
+            "quadwind.models.register(...) (see docs/extending.md)"
+        )
     _LOADED[digest] = mod
     return mod
 
@@ -94,8 +102,8 @@ def load_file(path) -> types.ModuleType:
     p = Path(path).expanduser()
     if p.is_dir():
         raise ConfigError(f"plug-in {path}: is a directory, not a file; a plug-in is one .py file")
-    if not p.is_file():
-        raise ConfigError(f"plug-in {path}: no such file")
+    if not p.is_file():  # the full path: a relative one is relative to the working directory
+        raise ConfigError(f"plug-in {path}: no such file ({p.absolute()})")
     p = p.resolve()
     for mod in list(sys.modules.values()):  # the user imported this very file already
         f = getattr(mod, "__file__", None)
