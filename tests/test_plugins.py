@@ -325,3 +325,152 @@ def test_a_study_naming_plugins_needs_allow_plugins(user_dir, tmp_path):
     out = tmp_path / "out"
     assert main(["sweep", str(study), "--out", str(out), "--no-progress"]) == 2
     assert not out.exists()
+
+
+@pytest.mark.parametrize("stem", ["1st-path", "\ufb01le path"])
+def test_a_plugin_file_name_need_not_be_an_identifier(tmp_path, stem):
+    from quadwind import plugins
+    from quadwind.dispatch import _imports
+    from quadwind.models import get
+
+    name = "named-" + str(len(stem))
+    (tmp_path / f"{stem}.py").write_text(PATH_V1.replace("probe-path", name))
+    plugins.load_file(tmp_path / f"{stem}.py")
+    # the generated flight kernel imports the model's functions by their module's name
+    exec("\n".join(_imports({"trajectory": get("trajectory", name)})), {})
+
+
+@pytest.mark.parametrize(
+    "build, says",
+    [
+        ("raise ValueError('radius must be > 0')", "build raised ValueError: radius must be > 0"),
+        ("return {'z': 5.0}", "build returned a dict; it must return a NamedTuple"),
+    ],
+)
+def test_a_plugin_build_that_fails_is_one_line_before_any_flight(tmp_path, capsys, build, says):
+    name = f"bad-build-{len(build)}"  # one model name per file: this process keeps both
+    plugin = tmp_path / "bad_build.py"
+    plugin.write_text(PATH_V1.replace("return P(HEIGHT)", build).replace("probe-path", name))
+    sets = [f"trajectory.kind={name}", "controller.kind=pd"]
+    with pytest.raises(quadwind.ConfigError, match=f"bad_build.py: trajectory model '{name}'"):
+        quadwind.load("hover", sets, plugins=[str(plugin)])
+    out = tmp_path / "out"
+    argv = ["run", "hover", "--plugin", str(plugin), "--out", str(out)]
+    assert main([*argv, "--set", sets[0], "--set", sets[1]]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "bad_build.py" in err and says in err and "internal" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "edit, says",
+    [
+        (("return P(HEIGHT)", "return P(HEIGHT)\n\n\ndef lift(t):\n    return t"), "line 21"),
+        (("def desired(p, t):", "def desired(p, t, extra):"), "signature"),
+    ],
+    ids=["python-function", "signature"],
+)
+def test_a_plugin_numba_cannot_compile_is_one_line(tmp_path, capsys, edit, says):
+    # a plain Python helper called from the jitted function; a signature the loop cannot call
+    name = f"uncompilable-{len(says)}"
+    text = PATH_V1.replace(*edit).replace("probe-path", name).replace("0.5 * t", "lift(t)")
+    plugin = tmp_path / "uncompilable.py"
+    plugin.write_text(text if "lift(t):" in text else text.replace("lift(t)", "t"))
+    sets = [f"trajectory.kind={name}", "controller.kind=pd", "simulation.duration=0.1"]
+    cfg = quadwind.load("hover", sets, plugins=[str(plugin)])
+    with pytest.raises(quadwind.ConfigError, match=f"uncompilable.py.*{name!r}: numba cannot"):
+        quadwind.simulate(cfg)
+    out = tmp_path / "out"
+    argv = ["run", "hover", "--plugin", str(plugin), "--out", str(out)]
+    assert main([*argv, *(a for s in sets for a in ("--set", s))]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after "compiling flight kernels"
+    assert "uncompilable.py" in err and says in err and "internal error" not in err
+    assert not out.exists()
+
+
+def test_a_plugin_cannot_take_a_builtin_name(tmp_path):
+    # a fresh process, where the built-in models are not loaded yet when the plug-in registers
+    (tmp_path / "my_circle.py").write_text(PATH_V1.replace("probe-path", "circle"))
+    code = (
+        "import sys, quadwind\n"
+        "from quadwind.models import names\n"
+        "sys.path.insert(0, sys.argv[1])\n"
+        "try:\n"
+        "    import my_circle\n"
+        "except quadwind.ConfigError as exc:\n"
+        "    print('refused:', exc)\n"
+        "cfg = quadwind.load('hover')\n"
+        "print(cfg.selected('trajectory').source['module'], names('trajectory'))\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-2000:]
+    refused, loaded = p.stdout.strip().splitlines()
+    assert "'circle' is already registered by quadwind.models.trajectories.circle" in refused
+    assert loaded.startswith("quadwind.models.trajectories.hover") and "'figure8'" in loaded
+    argv = ["run", "hover", "--plugin", str(tmp_path / "my_circle.py"), "--out", "o"]
+    p = subprocess.run(
+        [sys.executable, "-m", "quadwind", *argv], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert p.returncode == 2 and p.stderr.count("\n") == 1, p.stderr
+    assert "my_circle.py" in p.stderr and "quadwind.models.trajectories.circle" in p.stderr
+
+
+def test_an_edited_plugin_loads_again_in_the_same_process(tmp_path):
+    from quadwind import plugins
+
+    plugin = tmp_path / "edited.py"
+    plugin.write_text(PATH_V1.replace("probe-path", "edited-path"))
+    sets = ["trajectory.kind=edited-path"]
+    assert quadwind.load("hover", sets, plugins=[str(plugin)]).selected("trajectory").build(
+        None, None
+    ) == (5.0,)
+    plugin.write_text(PATH_V1.replace("probe-path", "edited-path").replace("= 5.0", "= 7.0"))
+    cfg = quadwind.load("hover", sets, plugins=[str(plugin)])  # a notebook's second cell
+    assert cfg.selected("trajectory").build(None, None) == (7.0,)
+    # another file of the same name, elsewhere, that takes the name is refused, naming both
+    (tmp_path / "other").mkdir()
+    twin = tmp_path / "other" / "edited.py"
+    twin.write_text(PATH_V1.replace("probe-path", "edited-path").replace("= 5.0", "= 9.0"))
+    with pytest.raises(quadwind.ConfigError, match="already registered by") as err:
+        plugins.load_file(twin)
+    assert str(twin) in str(err.value) and str(plugin) in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "text, says",
+    [
+        ("import math\n\ndef f(:\n    pass\n", "(line 3): SyntaxError: invalid syntax"),
+        ("def f():\n    raise ValueError('my bug')\n\n\nf()\n", "(line 2): ValueError: my bug"),
+    ],
+    ids=["syntax", "raises"],
+)
+def test_a_broken_plugin_names_its_own_line(tmp_path, capsys, text, says):
+    (tmp_path / "broken.py").write_text(text)
+    assert main(["models", "--plugin", str(tmp_path / "broken.py")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"quadwind: error: plug-in {tmp_path / 'broken.py'} {says}"  # not the cache's
+
+
+def test_a_plugin_raising_in_flight_is_one_line(tmp_path, capsys):
+    plugin = tmp_path / "divides.py"
+    plugin.write_text(PATH_V1.replace("probe-path", "divides").replace("0.5 * t", "0.5 / (t - t)"))
+    out = tmp_path / "out"
+    argv = ["run", "hover", "--plugin", str(plugin), "--out", str(out), "--set"]
+    argv += ["trajectory.kind=divides", "--set", "controller.kind=pd"]
+    assert main([*argv, "--set", "simulation.duration=0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after "compiling flight kernels"
+    assert "divides.py" in err and "raised ZeroDivisionError" in err and "internal" not in err
+    assert not out.exists()
+
+
+def test_a_plugin_that_registers_nothing_or_is_missing_says_so(tmp_path, monkeypatch, capsys):
+    (tmp_path / "forgot.py").write_text(PATH_V1.split("register(Trajectory")[0])
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    for name, says in (
+        ("../forgot.py", "forgot.py: registers no model"),
+        ("forgot.py", f"forgot.py: no such file ({tmp_path / 'elsewhere' / 'forgot.py'})"),
+    ):
+        assert main(["models", "--plugin", name]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and says in err, err

@@ -15,7 +15,9 @@ import importlib.util
 import os
 import re
 import sys
+import traceback
 import types
+from contextlib import contextmanager
 from pathlib import Path
 
 from .fingerprint import cache_root
@@ -37,7 +39,11 @@ def _digest(data: bytes) -> str:
 
 
 def _module_name(stem: str, digest: str) -> str:
-    safe = re.sub(r"\W", "_", stem) or "plugin"
+    # the generated flight kernel imports the plug-in by this name: it must be an identifier
+    # ("1st.py"; and ASCII: an import statement normalises a non-ASCII name, sys.modules not)
+    safe = re.sub(r"\W", "_", stem, flags=re.ASCII) or "plugin"
+    if safe[0].isdigit():
+        safe = f"plugin_{safe}"
     return f"{PACKAGE}.{safe}_{digest}"
 
 
@@ -71,9 +77,22 @@ def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
         raise ConfigError(f"plug-in {origin}: {exc}") from None
     except Exception as exc:  # a user's file: say what broke, in one line
         del sys.modules[name]
-        line = getattr(exc, "lineno", None)
+        line, msg = getattr(exc, "lineno", None), str(exc)
+        if isinstance(exc, SyntaxError) and exc.filename == str(path):
+            msg = exc.msg  # without the name of the cache's copy and the line, said below
+        else:  # the deepest line of the file itself that the exception came through
+            tb = traceback.extract_tb(exc.__traceback__)
+            line = next((f.lineno for f in reversed(tb) if f.filename == str(path)), line)
         where = f" (line {line})" if line else ""
-        raise ConfigError(f"plug-in {origin}{where}: {type(exc).__name__}: {exc}") from None
+        raise ConfigError(f"plug-in {origin}{where}: {type(exc).__name__}: {msg}") from None
+    from .models.registry import all_models
+
+    if not any(s.source.get("module") == name for specs in all_models().values() for s in specs):
+        del sys.modules[name]  # a forgotten register(): else "unknown model" sends to --plugin
+        raise ConfigError(
+            f"plug-in {origin}: registers no model; a model file ends with "
+            "quadwind.models.register(...) (see docs/extending.md)"
+        )
     _LOADED[digest] = mod
     return mod
 
@@ -83,8 +102,8 @@ def load_file(path) -> types.ModuleType:
     p = Path(path).expanduser()
     if p.is_dir():
         raise ConfigError(f"plug-in {path}: is a directory, not a file; a plug-in is one .py file")
-    if not p.is_file():
-        raise ConfigError(f"plug-in {path}: no such file")
+    if not p.is_file():  # the full path: a relative one is relative to the working directory
+        raise ConfigError(f"plug-in {path}: no such file ({p.absolute()})")
     p = p.resolve()
     for mod in list(sys.modules.values()):  # the user imported this very file already
         f = getattr(mod, "__file__", None)
@@ -119,3 +138,55 @@ def files_of(cfg) -> list[str]:
         if not src.get("builtin") and src.get("file"):
             out.append(str(Path(src["file"]).resolve()))
     return list(dict.fromkeys(out))
+
+
+def _numba_summary(exc: Exception) -> str:
+    """The line of a numba error that says what is wrong, not the pipeline stage it was in."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    for i, line in enumerate(lines):
+        if not line.startswith(("Failed in ", "During: ")):
+            if line.endswith(":") and i + 1 < len(lines):  # "... found for signature:"
+                line = f"{line} {lines[i + 1]}"
+            return line[:300]
+    return type(exc).__name__
+
+
+@contextmanager
+def compiling(specs):
+    """Compile (or run) the kernel of the models ``specs``: a plug-in numba refuses is one line.
+
+    numba's typing error of a plug-in's function (a wrong signature, a Python object numba
+    cannot compile, a result of the wrong shape) surfaces deep in the generated kernel; it
+    is the user's input, not quadwind's bug: a :class:`ConfigError` naming the plug-in
+    files (the one whose code numba points at, if it does) and numba's reason.  So is an
+    exception raised while the kernel runs (a division by zero, an index out of range):
+    the built-in models raise none, and numba's machine code says not where it came from.
+    """
+    try:
+        yield
+    except Exception as exc:
+        from numba.core.errors import NumbaError
+
+        users = [s for s in specs if not s.source.get("builtin", True)]
+        if not users or isinstance(exc, MemoryError | OSError):
+            raise
+        models = ", ".join(f"{s.family} model {s.name!r}" for s in users)
+        if not isinstance(exc, NumbaError):
+            raise ConfigError(
+                f"plug-in {', '.join(str(s.source.get('file')) for s in users)}: {models}: "
+                f"its code raised {type(exc).__name__} in the flight: {exc} "
+                "(NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback)"
+            ) from None
+        text = str(exc)
+        blamed = []
+        for spec in users:
+            copy = getattr(sys.modules.get(spec.source.get("module", "")), "__file__", None)
+            m = copy and re.search(rf'{re.escape(Path(copy).name)}", line (\d+)', text)
+            if m:
+                blamed.append(f"{spec.source.get('file')} (line {m.group(1)})")
+        if not blamed:
+            blamed = [str(s.source.get("file")) for s in users]
+        raise ConfigError(
+            f"plug-in {', '.join(dict.fromkeys(blamed))}: {models}: numba cannot compile it: "
+            f"{_numba_summary(exc)} (NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback)"
+        ) from None
