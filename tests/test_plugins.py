@@ -451,6 +451,28 @@ def test_a_broken_plugin_names_its_own_line(tmp_path, capsys, text, says):
     assert err == f"quadwind: error: plug-in {tmp_path / 'broken.py'} {says}"  # not the cache's
 
 
+def test_an_exception_in_a_plugins_flight_code_is_an_input_error_naming_it():
+    from types import SimpleNamespace
+
+    from quadwind import plugins
+
+    user = SimpleNamespace(
+        family="trajectory", name="divides", source={"builtin": False, "file": "/u/divides.py"}
+    )
+    builtin = SimpleNamespace(family="controller", name="pd", source={"builtin": True})
+    with pytest.raises(quadwind.ConfigError, match="divides.py: trajectory model 'divides'.*Zero"):
+        with plugins.compiling([builtin, user]):
+            raise ZeroDivisionError("division by zero")
+    # the built-in models raise nothing in flight: without a plug-in it stays quadwind's bug
+    with pytest.raises(ZeroDivisionError):
+        with plugins.compiling([builtin]):
+            raise ZeroDivisionError("division by zero")
+    with pytest.raises(MemoryError):  # and the machine's limits stay what they are
+        with plugins.compiling([builtin, user]):
+            raise MemoryError
+
+
+@pytest.mark.slow  # a kernel of its own (the plug-in's source): the case above, end to end
 def test_a_plugin_raising_in_flight_is_one_line(tmp_path, capsys):
     plugin = tmp_path / "divides.py"
     plugin.write_text(PATH_V1.replace("probe-path", "divides").replace("0.5 * t", "0.5 / (t - t)"))
