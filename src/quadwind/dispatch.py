@@ -187,17 +187,71 @@ def wind_sampler(cfg):
     return _module("sampler", _specs(cfg, ("wind", "turbulence"))).sample_wind
 
 
-def is_compiled(fn) -> bool:
-    """Whether ``fn`` (a generated kernel) has machine code in memory or in numba's cache."""
-    if getattr(fn, "overloads", None):
-        return True
+def is_compiled(fn, args=None) -> bool:
+    """Whether ``fn`` (a generated kernel) has machine code, in memory or in numba's cache.
+
+    With ``args`` (the call's arguments): machine code for their types.  A kernel is
+    compiled once per argument type signature (a hexarotor's 6-tuples, the ``[[gusts]]`` or
+    ``[[faults]]`` of a flight, each switch that removes code when off), so a cache that
+    holds one signature may still compile another for half a minute.  Without ``args``:
+    machine code for any signature.
+    """
+    if not hasattr(fn, "overloads"):
+        return True  # NUMBA_DISABLE_JIT=1: a plain Python function, nothing compiles
     cache = getattr(fn, "_cache", None)
     index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
-    return bool(index) and os.path.isfile(index)
+    if args is None:
+        return bool(getattr(fn, "overloads", None)) or (bool(index) and os.path.isfile(index))
+    # numba's types of the arguments take ~2.5 ms to compute (every float of every tuple),
+    # a few per cent of a batch flight: once per process and signature, found by the
+    # fingerprints numba's dispatcher computes in C (~30 us)
+    known = (id(fn), _fingerprints(args))
+    if known in _known:
+        return True
+    sig = _signature(fn, args)
+    if sig in fn.overloads:
+        found = True
+    elif not index or sig is None:
+        found = False
+    else:  # numba's own key for the signature in its cache index (what a call looks up first)
+        key = cache._index_key(sig, fn.targetctx.codegen())
+        found = key in cache._cache_file._load_index()
+    if found:
+        _known.add(known)
+    return found
+
+
+_known: set = set()
+
+
+def _fingerprints(args) -> tuple:
+    """A cheap key of the argument types: each argument's class and numba's C fingerprint."""
+    try:
+        from numba._dispatcher import compute_fingerprint
+    except ImportError:  # pragma: no cover - a numba without it: the types are the key
+        compute_fingerprint = None
+    out = []
+    for a in args:
+        try:
+            fp = compute_fingerprint(a) if compute_fingerprint else None
+        except (TypeError, ValueError, NotImplementedError):  # a Generator: its class says it
+            fp = None
+        out.append((type(a), fp))
+    return tuple(out)
+
+
+def _signature(fn, args):
+    """numba's types of ``args``, the key of ``fn``'s machine code; None if one has none."""
+    if args is None:
+        return None
+    try:
+        return tuple(fn.typeof_pyval(a) for a in args)
+    except ValueError:  # a plug-in's bundle numba cannot type: the call says so, in context
+        return None
 
 
 @contextmanager
-def compile_guard(fn):
+def compile_guard(fn, args=None):
     """Hold a lock shared between processes while ``fn`` (a generated kernel) compiles.
 
     Processes that start on a cache without ``fn`` (the workers of a sweep or of a test run,
@@ -205,10 +259,11 @@ def compile_guard(fn):
     takes an exclusive ``flock`` on a file beside the kernel's module and compiles; the
     others wait, then find the machine code in numba's cache and load it.  Threads of one
     process wait the same way (each opens the file).  A kernel already compiled or cached
-    takes no lock; where ``fcntl`` is missing (Windows) nothing is locked.
+    for the types of ``args`` (see :func:`is_compiled`) takes no lock; where ``fcntl`` is
+    missing (Windows) nothing is locked.
     """
     src = getattr(getattr(fn, "py_func", None), "__code__", None)
-    if is_compiled(fn) or src is None:
+    if src is None or is_compiled(fn, args):
         yield
         return
     try:
@@ -230,16 +285,20 @@ _announced: set = set()
 _announce_lock = threading.Lock()
 
 
-def announce_if_compiling(fn, stream=None) -> bool:
-    """Say once per kernel on stderr that ``fn`` is about to compile; ``True`` if it is.
+def announce_if_compiling(fn, stream=None, args=None) -> bool:
+    """Say once per kernel and signature on stderr that ``fn`` is about to compile.
 
     The first flight of a model combination in a fresh cache is otherwise silent for about
-    half a minute, which looks like a hang (in a notebook above all).
+    half a minute, which looks like a hang (in a notebook above all).  Returns ``True`` if
+    it said so.  ``args`` as for :func:`is_compiled`.
     """
     with _announce_lock:  # batch threads reach the first flight together
-        if is_compiled(fn) or id(fn) in _announced:
+        if is_compiled(fn, args):
             return False
-        _announced.add(id(fn))
+        what = (id(fn), None if args is None else _fingerprints(args))
+        if what in _announced:
+            return False
+        _announced.add(what)
     s = stream or sys.stderr
     s.write(f"quadwind: {COMPILING}\n")
     s.flush()

@@ -624,9 +624,10 @@ def run_kernel(cfg: Config, seed_seq=None, log: np.ndarray | None = None, angles
         log = np.empty((n_log_rows(cfg), args.lay.ncol))
     fn = flight_kernel(cfg)
     specs = [cfg.selected(f) for f in FLIGHT_FAMILIES]
-    with compile_guard(fn), plugins.compiling(specs):  # another process compiling it: wait
-        announce_if_compiling(fn)
-        code, nrow, fail_time = fn(*args, rng, nbuf, log)
+    call = (*args, rng, nbuf, log)
+    with compile_guard(fn, call), plugins.compiling(specs):  # another process compiling: wait
+        announce_if_compiling(fn, args=call)
+        code, nrow, fail_time = fn(*call)
     return log[:nrow], status_of(code, fail_time)
 
 

@@ -83,8 +83,9 @@ def wind_record(cfg: Config, height: float) -> np.ndarray:
     fn = wind_sampler(cfg)
     specs = [cfg.selected("wind"), cfg.selected("turbulence")]
     # like a flight's kernel: one process compiles, the others load
-    with compile_guard(fn), plugins.compiling(specs):
-        fn(wp, qp, gusts, float(height), s.dt, s.n_steps, rng, nbuf, out)
+    call = (wp, qp, gusts, float(height), s.dt, s.n_steps, rng, nbuf, out)
+    with compile_guard(fn, call), plugins.compiling(specs):
+        fn(*call)
     return out
 
 
