@@ -485,6 +485,23 @@ def test_a_plugin_raising_in_flight_is_one_line(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_a_plugin_param_of_an_unknown_kind_is_refused_and_a_whole_number_is_a_float(
+    user_dir, tmp_path, capsys
+):
+    text = (user_dir / "spiral.py").read_text()
+    assert "param(20.0," in text
+    bad = tmp_path / "typo.py"
+    bad.write_text(text.replace("param(20.0,", "param(20.0, kind='flaot',"))
+    assert main(["models", "--plugin", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "typo.py" in err and "'flaot'" in err and "float" in err
+    # a default written as 20 is the float 20.0, as the same value set in a file is
+    whole = tmp_path / "whole.py"
+    whole.write_text(text.replace("param(20.0,", "param(20,").replace('"spiral"', '"spiral-w"'))
+    cfg = quadwind.load("calm", ["trajectory.kind=spiral-w"], plugins=[str(whole)])
+    assert type(cfg.models[cfg.selected("trajectory").table].radius) is float
+
+
 def test_a_plugin_that_registers_nothing_or_is_missing_says_so(tmp_path, monkeypatch, capsys):
     (tmp_path / "forgot.py").write_text(PATH_V1.split("register(Trajectory")[0])
     (tmp_path / "elsewhere").mkdir()

@@ -49,6 +49,23 @@ def check_builtin_name(name, what: str, names) -> None:
         raise ConfigError(f"{what} {name!r}: not a built-in name; built-ins: {', '.join(names)}")
 
 
+#: The kinds of value a field may have (see the module docstring).
+KINDS = (
+    "float",
+    "optfloat",
+    "int",
+    "bool",
+    "str",
+    "strlist",
+    "vec",
+    "floatlist",
+    "gain",
+    "matrix",
+    "schedule",
+    "section",
+)
+
+
 def param(default, kind="float", check=None, doc="", choices=None, n=None, cls=None):
     """A section field: ``default`` and its metadata (see the module docstring).
 
@@ -57,6 +74,10 @@ def param(default, kind="float", check=None, doc="", choices=None, n=None, cls=N
     number or None (unset: another value stands in); kind ``section`` is a sub-table of
     class ``cls``.
     """
+    if kind not in KINDS:  # a plug-in's typo would be an internal error at its first --set
+        raise ConfigError(f"param kind {kind!r}: not one of {', '.join(KINDS)}")
+    if kind in ("float", "optfloat") and isinstance(default, int) and not isinstance(default, bool):
+        default = float(default)  # as a value set in a file is: one type, one kernel signature
     meta = {"kind": kind, "check": check, "doc": doc, "choices": choices, "n": n, "cls": cls}
     if isinstance(default, list | dict):
         return field(default_factory=lambda d=default: d, metadata=meta)
