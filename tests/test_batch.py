@@ -52,6 +52,30 @@ def test_batch_of_8_equals_8_single_runs_bitwise():
         assert np.array_equal(lean.metrics[k], b.metrics[k], equal_nan=True), k
 
 
+def test_a_batch_without_dispersions_builds_its_bundles_once_and_flies_the_single_runs(
+    monkeypatch,
+):
+    from quadwind import sim
+    from quadwind.runs import batch
+
+    built = []
+
+    def counted(cfg, angles=True):
+        built.append(angles)
+        return sim.kernel_args(cfg, angles)
+
+    monkeypatch.setattr(batch, "kernel_args", counted)
+    cfg = _cfg(2.0)
+    b = simulate_batch(cfg, 4, seed=5, keep_timeseries=True, keep_every=1, threads=2)
+    assert built == [True]  # once for the batch, not once a run
+    _, seeds = run_seeds(5, 4)
+    for i in range(4):  # the seed still reaches the noise of each run
+        single = quadwind.simulate(cfg.replace(**{"simulation.seed": seeds[i]}))
+        assert np.array_equal(single.data, b.timeseries[i].data), i
+    final = b.metrics["final_pos_err"]
+    assert np.isfinite(final).all() and len(set(final.tolist())) == 4
+
+
 def test_a_run_without_angles_differs_only_in_the_angle_columns():
     from quadwind.sim import columns, run_kernel
 

@@ -612,13 +612,22 @@ def n_log_rows(cfg: Config) -> int:
     return cfg.simulation.n_steps // cfg.simulation.log_every + 1
 
 
-def run_kernel(cfg: Config, seed_seq=None, log: np.ndarray | None = None, angles: bool = True):
+def run_kernel(
+    cfg: Config,
+    seed_seq=None,
+    log: np.ndarray | None = None,
+    angles: bool = True,
+    args: KernelArgs | None = None,
+):
     """Run the kernel for ``cfg``; return ``(log_rows, status)``. Releases the GIL.
 
     ``angles=False`` leaves the Euler-angle columns (``roll`` .. ``yaw_d``) NaN, for a caller
     that keeps only the metrics (a batch); every other column is the same, bit for bit.
+    ``args``: ``kernel_args(cfg, angles)`` built already (a batch whose runs differ only in
+    their seed); the kernel does not write into them.
     """
-    args = kernel_args(cfg, angles)
+    if args is None:
+        args = kernel_args(cfg, angles)
     rng, nbuf = turbulence_rng(cfg, seed_seq)
     if log is None:
         log = np.empty((n_log_rows(cfg), args.lay.ncol))

@@ -38,7 +38,7 @@ import numpy as np
 from .. import memory
 from .. import metrics as metrics_mod
 from ..config import Config, ConfigError, with_values
-from ..sim import Result, Status, columns, freeze_model, n_log_rows, run_kernel
+from ..sim import Result, Status, columns, freeze_model, kernel_args, n_log_rows, run_kernel
 
 #: The most runs one batch (or one study) may plan: beyond, the per-run results alone
 #: (about 400 bytes a run) and the planning time stop being small; split the work.
@@ -206,6 +206,10 @@ def simulate_batch(
     out["wall_time"] = np.zeros(n_runs)
     kept: list = [None] * n_runs if keep_timeseries else None
     local = threading.local()
+    # without dispersions the runs differ in their seed alone, which only the noise reads:
+    # the kernel's argument bundles are built once (~3 ms a run, ~4 % of a 100-s flight);
+    # they are read-only in the kernel, so the threads share them
+    shared = None if disp_keys else kernel_args(config, angles=keep_timeseries)
 
     def store(i, m, disp, wall):
         for k in disp_keys:
@@ -235,7 +239,7 @@ def simulate_batch(
         if buf is None or buf.shape[0] < nrows:
             buf = local.buf = np.empty((nrows, ncol))
         # the metrics do not read the Euler angles: a batch that keeps no series skips them
-        data, status = run_kernel(cfg, log=buf, angles=kept is not None)
+        data, status = run_kernel(cfg, log=buf, angles=kept is not None, args=shared)
         res = Result(data=data, config=cfg, status=status)
         m = metrics_mod.of_result(res)
         m["reason"] = status.reason
