@@ -193,11 +193,58 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
             os.killpg(p.pid, signal.SIGKILL)
     assert p.returncode == 130, err
     assert "Traceback" not in err
-    lines = err.splitlines()
+    # (a worker's first flight on a cold cache announces its compile)
+    lines = [ln for ln in err.splitlines() if not ln.startswith("quadwind: compiling")]
     assert lines[-1] == "quadwind: interrupted" and len(lines) == 2, err
     assert lines[0].startswith("study small")
     done = len(chunks())
     assert 1 <= done < 3000  # the finished chunks are kept for the rerun
+
+
+def test_ctrl_c_while_the_local_cluster_starts_prints_no_traceback(tmp_path):
+    # the workers, in the terminal's process group, get the Ctrl-C too: while they import
+    # and register it ended each with a traceback (1-3 s into a sweep); now it is ignored
+    src = _write(
+        tmp_path / "long.toml",
+        SMALL.replace("seeds = 3", "seeds = 3000")
+        .replace('controller.kind = ["rsmc", "pd"]', 'controller.kind = ["pd"]')
+        .replace('"simulation.duration" = 5.0', '"simulation.duration" = 2.0'),
+    )
+    argv = ["sweep", src, "--out", str(tmp_path / "out"), "--workers", "2", "--no-progress"]
+    p = subprocess.Popen(
+        [sys.executable, "-m", "quadwind", *argv],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    import psutil  # Dask's own dependency
+
+    try:
+        first = p.stderr.readline()  # the study's line: the cluster starts next
+        assert first.startswith("study small"), first
+        deadline = time.monotonic() + 60
+        while len(psutil.Process(p.pid).children()) < 2:  # the workers' processes, starting
+            assert p.poll() is None and time.monotonic() < deadline, "no worker started"
+            time.sleep(0.02)
+        for delay in (0.0, 0.3, 0.6, 0.9):  # Ctrl-C pressed again and again, as a user does
+            time.sleep(delay)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGINT)
+        deadline = time.monotonic() + 60
+        while p.poll() is None and time.monotonic() < deadline:
+            time.sleep(2)  # again while it runs, or shuts down: no press may leave a traceback
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGINT)
+        err = p.communicate(timeout=60)[1]
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    # (a worker's first flight may announce its compile)
+    lines = [ln for ln in err.splitlines() if not ln.startswith("quadwind: compiling")]
+    assert "Traceback" not in err and lines == ["quadwind: interrupted"], err
 
 
 def test_local_workers_drop_only_the_logs_of_a_closing_scheduler(caplog):

@@ -6,6 +6,7 @@ The local cluster's workers are processes of one thread each, preloaded with thi
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
@@ -73,12 +74,14 @@ def connect(scheduler: str | None, workers: int, log):
         dash = True
     except ImportError:
         dash = False
-    # Ctrl-C waits until the cluster stands (a half-built one is left to Dask's exit hook,
-    # which fails with a traceback); only the main thread may set a handler
-    pressed = []
-    main = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGINT, lambda *_: pressed.append(1)) if main else None
-    try:
+    # The cluster's start (1-4 s) ignores Ctrl-C.  A terminal's Ctrl-C reaches its whole
+    # process group, the worker processes too, and one that comes while they import and
+    # register ends each with a traceback, and leaves a half-built cluster to Dask's exit
+    # hook (another).  An ignored SIGINT is inherited through fork and exec, so the workers
+    # are born ignoring it, and the preload below keeps it so (a Python handler is reset by
+    # exec, and a blocked SIGINT did not reach them: /proc/PID/status showed it unblocked in
+    # a worker).  The price: a Ctrl-C in those seconds is lost; the next one stops the sweep.
+    with ctrl_c_ignored():
         # processes with one thread each: a crash in a flight takes down one worker, not the
         # client, and the Python metric code runs without contention for one GIL
         cluster = LocalCluster(
@@ -92,20 +95,37 @@ def connect(scheduler: str | None, workers: int, log):
             preload=[__name__],
         )
         client = Client(cluster)
-    except Exception:
-        if pressed:  # a worker took the Ctrl-C while it started, and the cluster failed
-            raise KeyboardInterrupt from None
-        raise
-    finally:
-        if main:
-            signal.signal(signal.SIGINT, old)
-    if pressed:
-        client.close()
-        cluster.close()
-        raise KeyboardInterrupt
+        # the workers register with the scheduler after their processes start: a cluster
+        # closed before they have (a Ctrl-C just after) cancels that, with a traceback each
+        with contextlib.suppress(TimeoutError):
+            client.wait_for_workers(n, timeout=60)
     if dash:
         log(f"local Dask cluster, {n} workers: dashboard {client.dashboard_link}")
     return client, cluster
+
+
+def close(client, cluster) -> None:
+    """Close the client and the local ``cluster`` (None: an external one stays up).
+
+    Ctrl-C is ignored meanwhile: a second one (a user pressing again) would leave a
+    half-closed cluster to Dask's exit hook, which fails with a traceback.
+    """
+    with ctrl_c_ignored():
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+@contextlib.contextmanager
+def ctrl_c_ignored():
+    """SIGINT ignored inside (in the main thread, the only one that may set a handler)."""
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        yield
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
 
 
 def dask_setup(worker) -> None:

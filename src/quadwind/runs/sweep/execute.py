@@ -23,7 +23,7 @@ from pathlib import Path
 from ... import outdir
 from ...config import ConfigError
 from ...output import write_atomic, write_text_atomic
-from .cluster import connect
+from .cluster import close, connect
 from .study import MAX_CHUNK, Study, load_study, toml_literal
 from .summary import write_summary
 
@@ -374,9 +374,7 @@ def _execute(study, todo, res_dir, client, workers, progress, max_chunks, on_chu
         bar.close()
         for f in futures:
             f.cancel()
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        close(client, cluster)
     if failed:
         log(f"{failed} chunks failed; rerun the same command to compute them")
     return computed, failed, runs
