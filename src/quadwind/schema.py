@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import re
 from dataclasses import dataclass, field
 from typing import Any
@@ -143,6 +144,19 @@ def to_float(name: str, value) -> float:
         ) from None
 
 
+def whole_number(name: str, value: Any) -> int:
+    """``value`` as an ``int``, or a ConfigError naming ``name``.
+
+    An integral float (``2.0``, as TOML or a computation gives it) and a NumPy integer
+    (``np.int64``, from ``np.arange``) are whole numbers; a bool, ``1.5`` or ``"2"`` is not.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        if isinstance(value, numbers.Real) and math.isfinite(value) and float(value).is_integer():
+            return int(value)
+        raise ConfigError(f"{name} = {value!r}: must be a whole number")
+    return int(value)
+
+
 def coerce(section: str, key: str, f: dataclasses.Field, value: Any):
     kind = f.metadata.get("kind", "float")
     name = f"{section}.{key}"
@@ -152,7 +166,8 @@ def coerce(section: str, key: str, f: dataclasses.Field, value: Any):
         choices = choices()
         hint = " (a plug-in file adds more: --plugin FILE)"
     if kind == "float" or (kind == "optfloat" and value is not None):
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        # numbers.Real, not int | float: a NumPy scalar (np.float32, np.int64) from a notebook
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise ConfigError(f"{name} = {value!r}: must be a number")
         v = to_float(name, value)
     elif kind == "optfloat":
@@ -164,12 +179,7 @@ def coerce(section: str, key: str, f: dataclasses.Field, value: Any):
             raise ConfigError(f"{name} = {value!r}: must be a list of strings")
         v = tuple(value)
     elif kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                value = int(value)
-            else:
-                raise ConfigError(f"{name} = {value!r}: must be a whole number")
-        v = int(value)
+        v = whole_number(name, value)
     elif kind == "bool":
         if not isinstance(value, bool):
             raise ConfigError(f"{name} = {value!r}: must be true or false")
@@ -184,10 +194,10 @@ def coerce(section: str, key: str, f: dataclasses.Field, value: Any):
             )
         v = value
     elif kind in ("vec", "floatlist", "gain"):
-        if kind == "gain" and isinstance(value, int | float) and not isinstance(value, bool):
+        if kind == "gain" and isinstance(value, numbers.Real) and not isinstance(value, bool):
             value = [value] * 3
         if not isinstance(value, list | tuple) or any(
-            isinstance(x, bool) or not isinstance(x, int | float) for x in value
+            isinstance(x, bool) or not isinstance(x, numbers.Real) for x in value
         ):
             raise ConfigError(f"{name} = {value!r}: must be a list of numbers")
         n = f.metadata.get("n") or (3 if kind == "gain" else None)
@@ -228,7 +238,7 @@ def parse_schedule(name: str, value: Any) -> tuple[Piece, ...]:
     quantity's (m/s or deg) and per second.  Returned in the same units; the simulation
     layer converts degrees to radians.
     """
-    if isinstance(value, int | float) and not isinstance(value, bool):
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
         value = to_float(name, value)
         if not math.isfinite(value):
             raise ConfigError(f"{name} = {value}: must be finite")
@@ -260,7 +270,7 @@ def parse_schedule(name: str, value: Any) -> tuple[Piece, ...]:
         if "until" not in pc:
             raise ConfigError(f"{where}: missing 'until' (the piece's end time, s)")
         for k2, v2 in pc.items():
-            if isinstance(v2, bool) or not isinstance(v2, int | float):
+            if isinstance(v2, bool) or not isinstance(v2, numbers.Real):
                 raise ConfigError(f"{where}.{k2} = {v2!r}: must be a number")
         pc = {k2: to_float(f"{where}.{k2}", v2) for k2, v2 in pc.items()}
         until = pc["until"]

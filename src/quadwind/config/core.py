@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -289,7 +290,7 @@ def check_dispersions(data: dict) -> dict:
         if (
             not isinstance(par, list | tuple)
             or len(par) != 2
-            or any(isinstance(x, bool) or not isinstance(x, int | float) for x in par)
+            or any(isinstance(x, bool) or not isinstance(x, numbers.Real) for x in par)
             or not all(math.isfinite(x) for x in par)
         ):
             raise ConfigError(f"dispersions.{name}.{dist} = {par!r}: must be two finite numbers")
