@@ -36,3 +36,32 @@ def test_numpy_scalars_are_numbers(cfg):
     assert c.dispersions["vehicle.mass"] == {"normal": [135.0, 5.0]}
     with pytest.raises(ConfigError, match=r"simulation.seed = .*1\.5.*: must be a whole number"):
         cfg.replace(**{"simulation.seed": np.float64(1.5)})
+
+
+@pytest.mark.parametrize(
+    "source, sets, words",
+    [
+        (5, None, ["source=5", "built-in scenario id", "paper-s1"]),
+        ({"vehicle": {}}, None, ["source={'vehicle': {}}", "TOML file"]),
+        (None, None, ["source=None"]),
+        ("paper-s1", "simulation.duration=0.5", ["sets='simulation.duration=0.5'", "a list"]),
+        ("paper-s1", [5], ["sets=[5]", "'section.key=value' strings"]),
+        ("paper-s1", {"simulation.duration": 0.5}, ["sets={'simulation.duration': 0.5}"]),
+    ],
+)
+def test_load_refuses_a_source_or_sets_of_the_wrong_type(source, sets, words):
+    with pytest.raises(ConfigError) as info:
+        quadwind.load(source, sets)
+    for w in words:
+        assert w in str(info.value)
+
+
+def test_load_takes_a_path(tmp_path):
+    from pathlib import Path
+
+    f = tmp_path / "mine.toml"
+    f.write_text('base = "paper-s1"\n[simulation]\nduration = 0.5\n')
+    assert quadwind.load(f).simulation.duration == 0.5
+    with pytest.raises(ConfigError, match=r"nope.toml: no such file"):
+        quadwind.load(tmp_path / "nope.toml")
+    assert quadwind.load(Path("paper-s1"), ("simulation.duration=0.5",)).scenario.name

@@ -8,6 +8,7 @@ user did not ask for), applies the ``--set`` overrides and validates the result.
 from __future__ import annotations
 
 import dataclasses
+import os
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -140,7 +141,7 @@ def load(
 
     Parameters
     ----------
-    source : str
+    source : str or path-like
         A built-in scenario id (``quadwind scenario list``) or a TOML file.
     sets : list of str, optional
         ``section.key=value`` overrides.
@@ -150,6 +151,23 @@ def load(
         Load the plug-in files that the TOML names in ``[plugins] files``; without it such a
         file is refused (it would run code).
     """
+    if isinstance(source, os.PathLike):
+        source = os.fspath(source)
+    if not isinstance(source, str):
+        raise ConfigError(
+            f"load(source={source!r}): source must be a built-in scenario id "
+            f"({', '.join(builtin_names())}) or the path of a TOML file"
+        )
+    # a lone string would be iterated a character at a time ("--set s: must be ...")
+    if sets is not None and (
+        isinstance(sets, str)
+        or not isinstance(sets, list | tuple)
+        or not all(isinstance(s, str) for s in sets)
+    ):
+        raise ConfigError(
+            f"load(sets={sets!r}): sets must be a list of 'section.key=value' strings, "
+            'e.g. ["simulation.duration=10"]'
+        )
     plugin_mod.load_files(plugins)
     data = load_data(source)
     named = data.get("plugins", {}).get("files", [])
