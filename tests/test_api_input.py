@@ -65,3 +65,55 @@ def test_load_takes_a_path(tmp_path):
     with pytest.raises(ConfigError, match=r"nope.toml: no such file"):
         quadwind.load(tmp_path / "nope.toml")
     assert quadwind.load(Path("paper-s1"), ("simulation.duration=0.5",)).scenario.name
+
+
+@pytest.mark.parametrize("seed", [1.5, True, "3", float("nan"), [1]])
+def test_simulate_refuses_a_seed_that_is_not_a_whole_number(cfg, seed):
+    # int(seed) flew seed 1 for 1.5 and True, and raised ValueError / TypeError for the rest
+    with pytest.raises(ConfigError, match=r"^seed = .*: must be a whole number$"):
+        quadwind.simulate(cfg, seed=seed)
+
+
+def test_simulate_takes_a_numpy_seed(cfg):
+    a = quadwind.simulate(cfg, seed=np.int64(4))
+    b = quadwind.simulate(cfg, seed=4.0)
+    assert a.config.simulation.seed == b.config.simulation.seed == 4
+    assert a.data.tobytes() == b.data.tobytes()
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"n_runs": 2.5}, "n_runs = 2.5: must be a whole number"),
+        ({"n_runs": "2"}, "n_runs = '2': must be a whole number"),
+        ({"n_runs": None}, "n_runs = None: must be a whole number"),
+        ({"n_runs": True}, "n_runs = True: must be a whole number"),
+        ({"threads": -1}, "threads = -1: must be >= 0 (0 = all cores)"),
+        ({"threads": "2"}, "threads = '2': must be a whole number"),
+        ({"threads": 1.5}, "threads = 1.5: must be a whole number"),
+        ({"keep_timeseries": True, "keep_every": 1.5}, "keep_every = 1.5: must be a whole"),
+        ({"keep_every": "2"}, "keep_every = '2': must be a whole number"),
+        ({"seed": 1.5}, "seed = 1.5: must be a whole number"),
+        ({"seed": "a"}, "seed = 'a': must be a whole number"),
+        ({"start": -1}, "start = -1: must be >= 0"),
+        ({"start": 1.5}, "start = 1.5: must be a whole number"),
+        ({"max_memory": "1G"}, "max_memory = '1G': must be a whole number of bytes"),
+        ({"max_memory": 0}, "max_memory = 0: must be a whole number of bytes >= 1"),
+        ({"progress": 5}, "progress = 5: must be a callable"),
+    ],
+)
+def test_simulate_batch_refuses_bad_arguments_naming_them(cfg, kwargs, words):
+    kwargs = {"n_runs": 2, "threads": 1, **kwargs}
+    with pytest.raises(ConfigError) as info:
+        quadwind.simulate_batch(cfg, **kwargs)
+    assert words in str(info.value)
+
+
+def test_load_refuses_a_max_memory_that_is_not_bytes():
+    with pytest.raises(ConfigError, match=r"max_memory = '1GB': must be a whole number of bytes"):
+        quadwind.load("paper-s1", SHORT, max_memory="1GB")
+
+
+def test_a_bool_is_not_a_whole_number(cfg):
+    with pytest.raises(ConfigError, match=r"simulation.seed = True: must be a whole number"):
+        cfg.replace(**{"simulation.seed": True})

@@ -13,7 +13,7 @@ import os
 import re
 from pathlib import Path
 
-from .schema import ConfigError
+from .schema import ConfigError, whole_number
 
 #: Fraction of the available memory one command may plan to use.
 SHARE = 0.8
@@ -64,7 +64,11 @@ def fmt(n: float) -> str:
 def budget(max_memory: int | None = None) -> tuple[int | None, str]:
     """The bytes a command may use and where that number comes from."""
     if max_memory is not None:
-        return int(max_memory), "--max-memory"
+        what = "a whole number of bytes >= 1, e.g. 2**30"
+        n = whole_number("max_memory", max_memory, what)  # int("1G") was a bare ValueError
+        if n < 1:
+            raise ConfigError(f"max_memory = {max_memory!r}: must be {what}")
+        return n, "--max-memory"
     avail = available()
     if avail is None:
         return None, ""

@@ -144,17 +144,19 @@ def to_float(name: str, value) -> float:
         ) from None
 
 
-def whole_number(name: str, value: Any) -> int:
-    """``value`` as an ``int``, or a ConfigError naming ``name``.
+def whole_number(name: str, value: Any, what: str = "a whole number") -> int:
+    """``value`` as an ``int``, or a ConfigError naming ``name`` (it must be ``what``).
 
     An integral float (``2.0``, as TOML or a computation gives it) and a NumPy integer
     (``np.int64``, from ``np.arange``) are whole numbers; a bool, ``1.5`` or ``"2"`` is not.
     """
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        if isinstance(value, numbers.Real) and math.isfinite(value) and float(value).is_integer():
-            return int(value)
-        raise ConfigError(f"{name} = {value!r}: must be a whole number")
-    return int(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{name} = {value!r}: must be {what}")
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if math.isfinite(value) and float(value).is_integer():
+        return int(value)
+    raise ConfigError(f"{name} = {value!r}: must be {what}")
 
 
 def coerce(section: str, key: str, f: dataclasses.Field, value: Any):

@@ -31,6 +31,7 @@ from .kernels.rotors import allocation_matrix, inertia_from_arms
 from .kernels.rotors import hover_speed as hover_rotor_speed
 from .kernels.status import STATUS_OK, STATUS_REASONS
 from .models.registry import Context
+from .schema import whole_number
 from .state import make_state
 
 # --------------------------------------------------------------------------------------
@@ -659,7 +660,8 @@ def simulate(config: Config, *, seed: int | None = None) -> Result:
     if not isinstance(config, Config):
         raise ConfigError(f"simulate() needs a quadwind Config, got {type(config).__name__}")
     if seed is not None:
-        config = config.replace(**{"simulation.seed": int(seed)})
+        # int(seed) took 1.5 as 1 and True as 1: another run than the one asked for
+        config = config.replace(**{"simulation.seed": whole_number("seed", seed)})
     check_memory(config)  # a clear refusal, not a MemoryError from the log allocation
     t0 = time.perf_counter()
     data, status = run_kernel(config)

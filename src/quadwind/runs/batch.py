@@ -38,6 +38,7 @@ import numpy as np
 from .. import memory
 from .. import metrics as metrics_mod
 from ..config import Config, ConfigError, with_values
+from ..schema import whole_number
 from ..sim import Result, Status, columns, freeze_model, kernel_args, n_log_rows, run_kernel
 
 #: The most runs one batch (or one study) may plan: beyond, the per-run results alone
@@ -168,13 +169,30 @@ def simulate_batch(
     """
     if not isinstance(config, Config):
         raise ConfigError(f"simulate_batch() needs a quadwind Config, got {type(config).__name__}")
+    # each a whole number, checked here: "2", 2.5 or -1 used to fail inside NumPy's
+    # SeedSequence or the thread pool, and int(seed) took 1.5 as 1
+    n_runs, threads, keep_every, start = (
+        whole_number(name, v)
+        for name, v in (
+            ("n_runs", n_runs),
+            ("threads", threads),
+            ("keep_every", keep_every),
+            ("start", start),
+        )
+    )
     if n_runs < 1:
         raise ConfigError(f"n_runs = {n_runs}: must be >= 1")
+    if threads < 0:
+        raise ConfigError(f"threads = {threads}: must be >= 0 (0 = all cores)")
     if keep_every < 1:
         raise ConfigError(f"keep_every = {keep_every}: must be >= 1")
-    seed = config.simulation.seed if seed is None else int(seed)
+    if start < 0:
+        raise ConfigError(f"start = {start}: must be >= 0")
+    seed = config.simulation.seed if seed is None else whole_number("seed", seed)
     if seed < 0:
         raise ConfigError(f"seed = {seed}: must be >= 0")
+    if progress is not None and not callable(progress):
+        raise ConfigError(f"progress = {progress!r}: must be a callable (or None)")
     check_plan(n_runs)
     threads = threads or (os.cpu_count() or 1)
     config = freeze_model(config)  # dispersions move the plant, not the controller's model
