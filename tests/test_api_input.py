@@ -117,3 +117,33 @@ def test_load_refuses_a_max_memory_that_is_not_bytes():
 def test_a_bool_is_not_a_whole_number(cfg):
     with pytest.raises(ConfigError, match=r"simulation.seed = True: must be a whole number"):
         cfg.replace(**{"simulation.seed": True})
+
+
+@pytest.fixture(scope="module")
+def res(cfg):
+    return quadwind.simulate(cfg)
+
+
+def test_a_result_is_a_mapping_of_its_columns(res):
+    assert "pos_err" in res and "nope" not in res and 0 not in res
+    assert list(res) == list(res.columns)
+    with pytest.raises(KeyError, match=r"no column 'nope'; columns: t, x, y"):
+        res["nope"]
+    for key in (slice(0, 3), ["x", "y"], 0):
+        with pytest.raises(TypeError, match=r"indexed by a column name .* Result.data\[rows\]"):
+            res[key]
+
+
+@pytest.mark.parametrize("tol", [0, -1.0, float("nan"), float("inf"), "a", None, True])
+def test_metrics_refuses_a_tolerance_that_is_no_distance(res, tol):
+    with pytest.raises(ConfigError, match=r"^metrics\(tol=.*\): tol is a position error \(m\)"):
+        res.metrics(tol=tol)
+    assert res.metrics(tol=np.float32(2.0))["status"] == "ok"
+
+
+def test_plot_without_matplotlib_names_the_pip_command(res, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
+    with pytest.raises(ConfigError, match=r"pip install 'quadwind\[plot\]'"):
+        res.plot()

@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import numbers
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -488,11 +489,23 @@ class Result:
         return {c[0]: c[1] for c in self.schema}
 
     def __getitem__(self, name: str) -> np.ndarray:
+        if not isinstance(name, str):  # res[0:10], res[["x", "y"]]: "unhashable type" before
+            raise TypeError(
+                f"Result[{name!r}]: a Result is indexed by a column name (Result.columns); "
+                "rows are Result.data[rows] or Result.to_pandas().iloc[rows]"
+            )
         try:
             j = self._index[name]
         except KeyError:
             raise KeyError(f"no column {name!r}; columns: {', '.join(self.columns)}") from None
         return self.data[:, j]
+
+    # without these, ``"x" in res`` and ``list(res)`` fell back to res[0], res[1] ...
+    def __contains__(self, name) -> bool:
+        return name in self._index
+
+    def __iter__(self):
+        return iter(self.columns)
 
     def _block(self, first: str, n: int) -> np.ndarray:
         j = self._index[first]
@@ -540,7 +553,13 @@ class Result:
 
     def metrics(self, tol: float = 1.0) -> dict:
         """The run's metrics (``docs/metrics.md`` defines each, with its unit)."""
-        key = float(tol)
+        # a tol <= 0 made every convergence metric NaN without a word; "a" failed in float()
+        ok = isinstance(tol, numbers.Real) and not isinstance(tol, bool)
+        key = float(tol) if ok else math.nan
+        if not (math.isfinite(key) and key > 0):
+            raise ConfigError(
+                f"metrics(tol={tol!r}): tol is a position error (m) and must be finite and > 0"
+            )
         cache = self.__dict__.setdefault("_metrics", {})
         if key not in cache:
             cache[key] = metrics_mod.of_result(self, key)
@@ -590,7 +609,10 @@ class Result:
         Without ``out``: ``{name: matplotlib Figure}`` to show; with ``out`` (a folder): the
         PNG and SVG files written there.
         """
+        from .optional import require
         from .report import runs as run_figures  # a convenience that calls up a layer
+
+        require("matplotlib", "plot")  # the pip command, not a ModuleNotFoundError mid-figure
 
         cols = {c: self.data[:, j] for j, c in enumerate(self.columns)}
         cols["_status"] = self.status.state
