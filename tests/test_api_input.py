@@ -147,3 +147,13 @@ def test_plot_without_matplotlib_names_the_pip_command(res, monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
     with pytest.raises(ConfigError, match=r"pip install 'quadwind\[plot\]'"):
         res.plot()
+
+
+def test_a_batch_reads_well(cfg):
+    b = quadwind.simulate_batch(cfg, 2, seed=1, threads=1)
+    text = repr(b)
+    assert text.startswith("<quadwind.BatchResult 2 runs, seed 1: 2 ok; ") and "array" not in text
+    fields = {f.name: f.metadata for f in b.table().schema}
+    assert fields["wall_time"][b"unit"] == b"s"
+    assert fields["seed"][b"description"].startswith(b"the run's seed, simulation.seed")
+    assert fields["rms_pos_after20"][b"unit"] == b"m"

@@ -50,6 +50,15 @@ def _schema(names, extra_meta, units, docs):
     return pa.schema(fields, metadata=meta)
 
 
+#: The per-run columns of a batch that are not metrics: ``name -> (unit, description)``.
+RUN_COLUMNS = {
+    "run": ("1", "index of the run in the batch"),
+    "seed": ("1", "the run's seed, simulation.seed (its config with --seed S flies it alone)"),
+    "reason": ("", "why the run diverged or is invalid; empty when ok"),
+    "wall_time": ("s", "wall-clock time of the run"),
+}
+
+
 def metrics_table(columns: dict, extra_meta: dict | None = None):
     """A ``pyarrow.Table`` of per-run metrics with each field's unit and definition.
 
@@ -60,13 +69,16 @@ def metrics_table(columns: dict, extra_meta: dict | None = None):
 
     from .metrics import METRIC_DOCS, METRIC_UNITS
 
+    # wall_time had unit "": a table that gives units gives them for every column it can
+    unit_of = {**{k: u for k, (u, _) in RUN_COLUMNS.items()}, **METRIC_UNITS}
+    doc_of = {**{k: d for k, (_, d) in RUN_COLUMNS.items()}, **METRIC_DOCS}
     arrays, fields = [], []
     for name, values in columns.items():
         arr = pa.array(values)
-        meta = {"unit": METRIC_UNITS.get(name, ""), "description": METRIC_DOCS.get(name, "")}
+        meta = {"unit": unit_of.get(name, ""), "description": doc_of.get(name, "")}
         fields.append(pa.field(name, arr.type, metadata=meta))
         arrays.append(arr)
-    units = {n: METRIC_UNITS.get(n, "") for n in columns}
+    units = {n: unit_of.get(n, "") for n in columns}
     meta = {"quadwind": json.dumps({"units": units, **(extra_meta or {})}, default=str)}
     return pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
 

@@ -121,6 +121,18 @@ class BatchResult:
     wall_time: float
     timeseries: list | None = None
 
+    def __repr__(self) -> str:
+        # the dataclass repr printed every metric's array: one line that says what is here
+        counts: dict = {}
+        for st in self.metrics.get("status", ()):
+            counts[st] = counts.get(st, 0) + 1
+        outcome = ", ".join(f"{n} {st}" for st, n in sorted(counts.items())) or "no runs"
+        kept = "" if self.timeseries is None else "; .timeseries: the kept series"
+        return (
+            f"<quadwind.BatchResult {self.n_runs} runs, seed {self.seed}: {outcome}; "
+            f"{self.wall_time:.2f} s; .table(): per-run metrics with units{kept}>"
+        )
+
     def table(self):
         """The metrics as a ``pyarrow.Table``, each field with its unit and definition."""
         from ..output import metrics_table
