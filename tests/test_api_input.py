@@ -157,3 +157,17 @@ def test_a_batch_reads_well(cfg):
     assert fields["wall_time"][b"unit"] == b"s"
     assert fields["seed"][b"description"].startswith(b"the run's seed, simulation.seed")
     assert fields["rms_pos_after20"][b"unit"] == b"m"
+
+
+@pytest.mark.parametrize(
+    "key, words",
+    [
+        ("simulation.durration", "replace(): simulation.durration: unknown key"),
+        ("simulation", "replace(): simulation: must be section.key"),
+        ("plugins.files", "replace(): plugins.files: plug-ins are loaded with --plugin"),
+    ],
+)
+def test_replace_names_itself_not_the_command_line(cfg, key, words):
+    with pytest.raises(ConfigError) as info:
+        cfg.replace(**{key: 1.0})
+    assert str(info.value).startswith(words)

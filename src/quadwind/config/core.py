@@ -126,7 +126,7 @@ class Config:
         """A new config with ``"section.key": value`` overrides applied and validated."""
         data = self.to_dict()
         for k, v in overrides.items():
-            set_dotted(data, k, v)
+            set_dotted(data, k, v, "replace():")  # not "--set": no command line here
         return from_dict(data)
 
 
@@ -194,8 +194,11 @@ def resolve_key(dotted: str, where: str = "--set") -> Key:
     return Key(tuple(table.split(".")) + (key,), fields[key])
 
 
-def set_dotted(data: dict, dotted: str, value: Any) -> None:
-    """Set ``dotted`` (a config key, or ``dispersions.section.key``) in parsed data."""
+def set_dotted(data: dict, dotted: str, value: Any, where: str = "--set") -> None:
+    """Set ``dotted`` (a config key, or ``dispersions.section.key``) in parsed data.
+
+    ``where`` starts the message that refuses the key (``--set``, ``replace():``).
+    """
     sec, _, rest = dotted.partition(".")
     if sec == "dispersions" and rest:
         _subtable(data, "dispersions", "dispersions")[rest] = value
@@ -203,7 +206,7 @@ def set_dotted(data: dict, dotted: str, value: Any) -> None:
     if dotted in EVENTS:  # a whole list of events, e.g. --set 'faults=[{rotor=1, time=30}]'
         data[dotted] = value
         return
-    key = resolve_key(dotted)
+    key = resolve_key(dotted, where)
     tbl = data
     for i, part in enumerate(key.path[:-1]):
         tbl = _subtable(tbl, part, ".".join(key.path[: i + 1]))
