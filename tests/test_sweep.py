@@ -147,32 +147,36 @@ def test_changed_study_is_refused_without_force(small_sweep, tmp_path):
     )
 
 
-def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
-    # a terminal's Ctrl-C reaches the whole process group: the client and its workers
+def _start_long_sweep(tmp_path, workers: int) -> subprocess.Popen:
+    """``quadwind sweep`` of a study long enough to be running when a Ctrl-C comes."""
     src = _write(
         tmp_path / "long.toml",
-        # long enough that it is still running when the Ctrl-C comes, on an idle machine too
         SMALL.replace("seeds = 3", "seeds = 3000")
         .replace('controller.kind = ["rsmc", "pd"]', 'controller.kind = ["pd"]')
         .replace('"simulation.duration" = 5.0', '"simulation.duration" = 2.0'),
     )
+    argv = ["sweep", src, "--out", str(tmp_path / "out"), "--workers", str(workers)]
+    return subprocess.Popen(
+        [sys.executable, "-m", "quadwind", *argv, "--no-progress"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's job has
+        # a terminal's process gets SIGINT; one started in the background of a shell script
+        # (as this test may be) ignores it from birth, and then so does the sweep, rightly
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+
+
+def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
+    # a terminal's Ctrl-C reaches the whole process group: the client and its workers
     out = tmp_path / "out"
-    argv = ["sweep", src, "--out", str(out), "--workers", "1", "--no-progress"]
     # and Dask's default dashboard port taken (a Jupyter server, another cluster): no warning
     busy = socket.socket()
     with contextlib.suppress(OSError):  # taken already: the same case
         busy.bind(("127.0.0.1", 8787))
         busy.listen()
-    p = subprocess.Popen(
-        [sys.executable, "-m", "quadwind", *argv],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        # a terminal's process gets SIGINT; one started in the background of a shell script
-        # (as this test may be) ignores it from birth, and then so does the sweep, rightly
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
+    p = _start_long_sweep(tmp_path, 1)
 
     # a chunk in place; not the hidden temporary file it is written to first (write_atomic),
     # which pathlib's glob also matches and which the interrupt may remove
@@ -204,21 +208,7 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
 def test_ctrl_c_while_the_local_cluster_starts_prints_no_traceback(tmp_path):
     # the workers, in the terminal's process group, get the Ctrl-C too: while they import
     # and register it ended each with a traceback (1-3 s into a sweep); now it is ignored
-    src = _write(
-        tmp_path / "long.toml",
-        SMALL.replace("seeds = 3", "seeds = 3000")
-        .replace('controller.kind = ["rsmc", "pd"]', 'controller.kind = ["pd"]')
-        .replace('"simulation.duration" = 5.0', '"simulation.duration" = 2.0'),
-    )
-    argv = ["sweep", src, "--out", str(tmp_path / "out"), "--workers", "2", "--no-progress"]
-    p = subprocess.Popen(
-        [sys.executable, "-m", "quadwind", *argv],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
+    p = _start_long_sweep(tmp_path, 2)
     import psutil  # Dask's own dependency
 
     try:
