@@ -104,6 +104,22 @@ def test_plot_draws_every_standard_figure_with_data(ok_res, tmp_path):
     assert all(p.stat().st_size > 5000 for p in paths)
 
 
+def test_plot_into_a_folder_never_writes_over_a_users_file(ok_res, tmp_path):
+    pytest.importorskip("matplotlib")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "path.png").write_text("my figure")
+    with pytest.raises(quadwind.ConfigError, match="Result.plot.*not written by quadwind"):
+        ok_res.plot(out=mine)
+    assert (mine / "path.png").read_text() == "my figure"
+    assert sorted(f.name for f in mine.iterdir()) == ["path.png"]
+    # a folder it wrote, it writes again; a user's file added there later is kept
+    figs = tmp_path / "figs"
+    ok_res.plot(out=figs)
+    (figs / "notes.txt").write_text("mine")
+    assert len(ok_res.plot(out=figs)) == 12 and (figs / "notes.txt").read_text() == "mine"
+
+
 def test_a_calm_run_has_no_wind_figure():
     pytest.importorskip("matplotlib")
     cfg = quadwind.load("paper-s1", ["simulation.duration=1", "wind.enabled=false"])

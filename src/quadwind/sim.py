@@ -607,7 +607,8 @@ class Result:
         """The standard run figures (path, states, errors, rotors, wind, disturbance).
 
         Without ``out``: ``{name: matplotlib Figure}`` to show; with ``out`` (a folder): the
-        PNG and SVG files written there.
+        PNG and SVG files written there.  As ``quadwind plot``, it writes only into a new
+        folder or one quadwind wrote, and never over a file it did not write.
         """
         from .optional import require
         from .report import runs as run_figures  # a convenience that calls up a layer
@@ -619,9 +620,15 @@ class Result:
         runs = {self._label(): cols}
         if out is None:
             return run_figures.figures(runs, self._label())
-        from pathlib import Path
+        from . import outdir
 
-        return run_figures.standard_figures(runs, self._label(), Path(out))
+        # it wrote over a user's path.png: the folder is claimed as the CLI's plot claims it
+        where, foreign, _ = outdir.open_dir(
+            out, "figures", None, what="Result.plot(out)", ours=run_figures.is_figure_file
+        )
+        written = run_figures.standard_figures(runs, self._label(), where)
+        outdir.finish_dir(where, "figures", foreign)
+        return written
 
 
 def status_of(code: int, fail_time: float) -> Status:
