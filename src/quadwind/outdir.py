@@ -24,6 +24,7 @@ import os
 import re
 import shutil
 import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 from .schema import ConfigError
@@ -383,6 +384,38 @@ def open_dir(
     keep = {k: v for k, v in old.items() if k not in ("tool", "kind", "files", "state", "foreign")}
     write_marker(out, kind, files=listed, state="running", foreign=sorted(foreign), **keep)
     return out, foreign, old
+
+
+@contextmanager
+def claim(out, kind: str, ours, what: str = "--out"):
+    """Check, claim and hold the folder of ``plot``, ``compare`` or ``Result.plot(out)``.
+
+    Yields ``(path, foreign)`` as :func:`open_dir`.  These have no ``--force``: a folder
+    that holds files quadwind did not write is refused, and a file of the user's is never
+    overwritten.  The folder is locked while the command writes (``flock`` on the folder
+    itself), so a second command into the same folder is refused instead of mixing its
+    figures with the first one's.
+    """
+    p = check_target(out, what)
+    p.mkdir(parents=True, exist_ok=True, mode=dir_mode())
+    fd = os.open(p, os.O_RDONLY)
+    try:
+        try:
+            import fcntl
+
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # pragma: no cover - not on POSIX
+            pass
+        except BlockingIOError:
+            raise ConfigError(
+                f"{what} {p}: another quadwind command is writing into it; wait for it to "
+                "finish, or give another folder"
+            ) from None
+        p, foreign, _ = open_dir(p, kind, None, what, ours=ours)
+        yield p, foreign
+        finish_dir(p, kind, foreign)
+    finally:
+        os.close(fd)
 
 
 def finish_dir(out: Path, kind: str, foreign: set[str], **extra) -> None:

@@ -623,12 +623,11 @@ class Result:
         from . import outdir
 
         # it wrote over a user's path.png: the folder is claimed as the CLI's plot claims it
-        where, foreign, _ = outdir.open_dir(
-            out, "figures", None, what="Result.plot(out)", ours=run_figures.is_figure_file
-        )
-        written = run_figures.standard_figures(runs, self._label(), where)
-        outdir.finish_dir(where, "figures", foreign)
-        return written
+        with outdir.claim(out, "figures", run_figures.is_figure_file, "Result.plot(out)") as (
+            where,
+            _,
+        ):
+            return run_figures.standard_figures(runs, self._label(), where)
 
 
 def status_of(code: int, fail_time: float) -> Status:

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
+from .. import outdir
 from ..metrics import HEADLINE, METRIC_UNITS
 from ..optional import require
 from ..schema import ConfigError
@@ -118,41 +117,8 @@ def plot_run(d, out=None) -> list[Path]:
     d = Path(d)
     cols, meta = read_run(d)
     out = d / "figures" if out is None else out  # "" is refused, not the default
-    with claim(out, "figures", run_figures.is_figure_file) as (out, _):
+    with outdir.claim(out, "figures", run_figures.is_figure_file) as (out, _):
         return run_figures.standard_figures({d.name: cols}, _title(d, meta), out)
-
-
-@contextmanager
-def claim(out, kind: str, ours):
-    """Check, claim and hold the folder of ``plot`` or ``compare``; yields ``(path, foreign)``.
-
-    These commands have no ``--force``: a folder that holds files quadwind did not write is
-    refused, and a file of the user's is never overwritten.  The folder is locked while the
-    command writes (``flock`` on the folder itself), so a second command into the same
-    ``--out`` is refused instead of mixing its figures with the first one's.
-    """
-    from .. import outdir
-
-    p = outdir.check_target(out)
-    p.mkdir(parents=True, exist_ok=True, mode=outdir.dir_mode())
-    fd = os.open(p, os.O_RDONLY)
-    try:
-        try:
-            import fcntl
-
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except ImportError:  # pragma: no cover - not on POSIX
-            pass
-        except BlockingIOError:
-            raise ConfigError(
-                f"--out {p}: another quadwind command is writing into it; wait for it to "
-                "finish, or give another folder"
-            ) from None
-        p, foreign, _ = outdir.open_dir(p, kind, None, ours=ours)
-        yield p, foreign
-        outdir.finish_dir(p, kind, foreign)
-    finally:
-        os.close(fd)
 
 
 def compare_table(dirs, labels=None) -> str:
@@ -187,7 +153,7 @@ def compare_runs(dirs, out) -> tuple[list[Path], str]:
     runs = {lab: read_run(d)[0] for lab, d in zip(labels, dirs, strict=True)}
     table = compare_table(dirs, labels)  # every folder is read before anything is written
     # a folder of the user's is never written into (nor its compare.md overwritten)
-    with claim(out, "compare", _is_compare_file) as (out, _):
+    with outdir.claim(out, "compare", _is_compare_file) as (out, _):
         made = []
         title = "compare: " + ", ".join(labels)
         for name, draw in (
@@ -207,7 +173,6 @@ def _is_compare_file(rel: str) -> bool:
 
 def check_animation_target(path) -> Path:
     """Refuse an animation file name quadwind cannot write, before any work."""
-    from .. import outdir
     from ..report.animate import FORMATS
 
     if str(path) == "":
