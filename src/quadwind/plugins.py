@@ -140,6 +140,27 @@ def files_of(cfg) -> list[str]:
     return list(dict.fromkeys(out))
 
 
+@contextmanager
+def python_code(spec, what: str):
+    """Run a plug-in model's Python code (its ``build``, ``memory``): its bug is one line.
+
+    What a user's file raises is an error in the input (exit 2), not quadwind's: a
+    :class:`ConfigError` naming the file, the model and the exception.  A built-in model's
+    exception is left alone.
+    """
+    try:
+        yield
+    except ConfigError:
+        raise
+    except Exception as exc:
+        if spec.source.get("builtin", True):
+            raise
+        raise ConfigError(
+            f"plug-in {spec.source.get('file')}: {spec.family} model {spec.name!r}: {what} "
+            f"raised {type(exc).__name__}: {exc}"
+        ) from None
+
+
 def _numba_summary(exc: Exception) -> str:
     """The line of a numba error that says what is wrong, not the pipeline stage it was in."""
     lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]

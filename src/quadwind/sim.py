@@ -14,7 +14,6 @@ import json
 import math
 import numbers
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -59,7 +58,7 @@ def inertia(vc) -> tuple:
 def geometry(cfg: Config) -> tuple[tuple, tuple]:
     """Rotor positions (B, m) and drag-torque signs from the selected geometry model."""
     geo = cfg.selected("vehicle")
-    with plugin_code(geo, "build"):
+    with plugins.python_code(geo, "build"):
         positions, spin = geo.build(Context(cfg), cfg.models.get(geo.table))
     positions = tuple(_f3(p) for p in positions)
     spin = _f3(spin)
@@ -209,30 +208,10 @@ def build_sim(cfg: Config, angles: bool = True) -> Sim:
     )
 
 
-@contextmanager
-def plugin_code(spec, what: str):
-    """Run a plug-in model's Python code (its ``build``, ``memory``): its bug is one line.
-
-    What a user's file raises is an error in the input (exit 2), not quadwind's: it names
-    the file, the model and the exception.  A built-in model's exception is left alone.
-    """
-    try:
-        yield
-    except ConfigError:
-        raise
-    except Exception as exc:
-        if spec.source.get("builtin", True):
-            raise
-        raise ConfigError(
-            f"plug-in {spec.source.get('file')}: {spec.family} model {spec.name!r}: {what} "
-            f"raised {type(exc).__name__}: {exc}"
-        ) from None
-
-
 def build_model(cfg: Config, family: str, plant=None, model=None):
     """The parameter bundle of the model ``cfg`` selects in ``family``."""
     spec = cfg.selected(family)
-    with plugin_code(spec, "build"):
+    with plugins.python_code(spec, "build"):
         bundle = spec.build(Context(cfg, plant, model), cfg.models.get(spec.table))
     if not spec.source.get("builtin", True):
         import numba
@@ -333,7 +312,7 @@ def kernel_args(cfg: Config, angles: bool = True) -> KernelArgs:
         )
     cspec = cfg.selected("controller")
     cp = build_model(cfg, "controller", veh, cveh)
-    with plugin_code(cspec, "memory"):
+    with plugins.python_code(cspec, "memory"):
         mem0 = cspec.memory(cp) if callable(cspec.memory) else cspec.memory
         mem0 = tuple(float(v) for v in mem0)
     tp = build_model(cfg, "trajectory", veh, cveh)
