@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -118,6 +119,58 @@ def test_plot_into_a_folder_never_writes_over_a_users_file(ok_res, tmp_path):
     ok_res.plot(out=figs)
     (figs / "notes.txt").write_text("mine")
     assert len(ok_res.plot(out=figs)) == 12 and (figs / "notes.txt").read_text() == "mine"
+
+
+def test_save_writes_the_run_folder_that_read_gives_back_bit_for_bit(res, tmp_path):
+    pytest.importorskip("pyarrow")
+    out = res.save(tmp_path / "run")
+    assert sorted(f.name for f in out.iterdir() if not f.name.startswith(".")) == [
+        "config.toml",
+        "meta.json",
+        "metrics.json",
+        "timeseries.parquet",
+    ]
+    df = quadwind.read(out)
+    assert list(df.columns) == list(res.columns)
+    assert np.array_equal(df.to_numpy().view(np.int64), res.data.view(np.int64))
+    assert df.attrs["units"]["x"] == "m"
+    # the diverged status is what the folder says, as quadwind run writes it
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["status"] == "diverged" and meta["diverged_at"] == res.status.time
+    # the config it holds loads and flies the same run
+    again = quadwind.simulate(quadwind.load(str(out / "config.toml")))
+    assert np.array_equal(again.data.view(np.int64), res.data.view(np.int64))
+
+
+def test_save_never_writes_over_what_it_did_not_write(res, tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    for force in (False, True):
+        with pytest.raises(quadwind.ConfigError, match="mine"):
+            res.save(mine, force=force)
+    assert sorted(f.name for f in mine.iterdir()) == ["notes.txt"]
+    ours = res.save(tmp_path / "ours", format="csv")
+    with pytest.raises(quadwind.ConfigError, match="--force|force"):
+        res.save(ours)
+    again = res.save(ours, force=True)  # replaced: the CSV of the first save is gone
+    assert (again / "timeseries.parquet").is_file() and not (again / "timeseries.csv").exists()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"out": None}, "out=None"),
+        ({"out": "x", "format": "xlsx"}, "format='xlsx'.*allowed: 'parquet', 'csv'"),
+        ({"out": "x", "force": "yes"}, "force='yes'"),
+    ],
+)
+def test_save_refuses_bad_arguments_in_one_line_and_writes_nothing(res, tmp_path, kwargs, match):
+    kwargs = {**kwargs, "out": tmp_path / kwargs["out"] if kwargs["out"] else None}
+    with pytest.raises(quadwind.ConfigError, match=match) as err:
+        res.save(**kwargs)
+    assert "\n" not in str(err.value)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_calm_run_has_no_wind_figure():

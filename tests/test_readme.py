@@ -130,3 +130,4 @@ def test_every_readme_command_runs(tmp_path, quick_reproduction):
     assert (tmp_path / "out" / "mine" / "flight.gif").stat().st_size > 10_000
     assert (tmp_path / "out" / "tune" / "best.toml").is_file()
     assert (tmp_path / "out" / "mc" / "meta.json").is_file()
+    assert (tmp_path / "out" / "res" / "timeseries.parquet").is_file()

@@ -13,8 +13,10 @@ import hashlib
 import json
 import math
 import numbers
+import os
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -404,8 +406,6 @@ def config_hash(cfg: Config) -> str:
     """A stable hash of the fully resolved config (seed included) and its plug-in sources."""
     data = cfg.to_dict()
     if cfg.wind.replay:  # the measured wind's bytes, not only its path
-        from pathlib import Path
-
         data["replay_sha256"] = hashlib.sha256(Path(cfg.wind.replay).read_bytes()).hexdigest()
     data["plugin_sources"] = [
         cfg.selected(f).source.get("sha256", "") for f in ("controller", "trajectory", "wind")
@@ -581,6 +581,25 @@ class Result:
         df = pd.DataFrame(self.data, columns=list(self.columns))
         df.attrs.update(units=self.units, status=str(self.status), seed=self.config.simulation.seed)
         return df
+
+    def save(self, out, *, format: str = "parquet", force: bool = False):
+        """Write the run into the folder ``out`` as ``quadwind run --out`` writes it.
+
+        ``timeseries.parquet`` (or ``timeseries.csv`` with ``columns.json`` for
+        ``format="csv"``), ``config.toml``, ``meta.json`` and ``metrics.json``;
+        :func:`quadwind.read` reads the table back with its units.  A folder that holds
+        anything is refused unless ``force`` is true and quadwind wrote it (it is then
+        replaced); a file quadwind did not write is never overwritten.  Returns the folder.
+        """
+        from .output import write_run  # a convenience that calls up a layer
+
+        if not isinstance(out, str | os.PathLike):
+            raise ConfigError(f"Result.save(out={out!r}): out is a folder's path (str or Path)")
+        if format not in ("parquet", "csv"):
+            raise ConfigError(f"Result.save(format={format!r}): allowed: 'parquet', 'csv'")
+        if not isinstance(force, bool):
+            raise ConfigError(f"Result.save(force={force!r}): allowed: True, False")
+        return write_run(Path(out), self, fmt=format, force=force, command="Result.save")
 
     def plot(self, out=None):
         """The standard run figures (path, states, errors, rotors, wind, disturbance).
