@@ -7,6 +7,7 @@ there, as a user would.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -472,17 +473,71 @@ def test_an_exception_in_a_plugins_flight_code_is_an_input_error_naming_it():
             raise MemoryError
 
 
+def _raising_kernel(whole: int, monkeypatch):
+    """A stand-in flight kernel: ``whole`` rows written as the kernel writes them (the time
+    last), a row started and left without its time, then a plug-in's division by zero."""
+    from quadwind import plugins, sim
+
+    def fly(*call):
+        log = call[-1]
+        for k in range(whole + 1):
+            log[k, 1:] = k  # the half-written row too
+            if k < whole:
+                log[k, 0] = k * 0.01
+        raise ZeroDivisionError("division by zero")
+
+    user = plugins.user_specs
+    monkeypatch.setattr(sim, "flight_kernel", lambda cfg: fly)
+    # the built-in models pose as a plug-in (compiling() asks the same function)
+    monkeypatch.setattr(plugins, "user_specs", lambda specs: list(specs) or user(specs))
+
+
+def test_a_plugin_raising_in_flight_keeps_the_whole_rows_flown_before_it(monkeypatch):
+    _raising_kernel(3, monkeypatch)
+    res = quadwind.simulate(quadwind.load("hover", ["simulation.duration=1"]))
+    assert len(res) == 3 and np.array_equal(res.t, [0.0, 0.01, 0.02])
+    assert (res.data[:, 1:] == np.arange(3)[:, None]).all()  # not the half-written row
+    assert res.status.state == "error" and not res.status.ok and res.status.time == 0.02
+    assert "raised ZeroDivisionError in the flight: division by zero" in res.status.reason
+    assert str(res.status).startswith("stopped by an error after t = 0.0200 s: plug-in ")
+    assert "stopped by an error" in repr(res)  # the headline says it, not "ok"
+    _raising_kernel(0, monkeypatch)  # raised before the first row: no row, time 0
+    res = quadwind.simulate(quadwind.load("hover", ["simulation.duration=1"]))
+    assert len(res) == 0 and res.status.state == "error" and res.status.time == 0.0
+    assert res.simulated_time == 0.0 and math.isnan(res.metrics()["rms_pos_after20"])
+
+
+def test_a_plugin_raising_in_flight_writes_its_run_says_so_in_one_line_and_exits_3(
+    monkeypatch, tmp_path, capsys
+):
+    _raising_kernel(5, monkeypatch)
+    out = tmp_path / "out"
+    assert main(["run", "hover", "--out", str(out), "--quiet"]) == 3
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "raised ZeroDivisionError" in err, err
+    assert err.startswith("quadwind: run stopped by an error after t = 0.0400 s: plug-in ")
+    table = pq.read_table(out / "timeseries.parquet")
+    assert table.num_rows == 5 and table.column("t").to_pylist()[-1] == 0.04
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["status"] == "error" and meta["diverged_at"] == 0.04
+    assert "ZeroDivisionError" in meta["reason"]
+
+
 @pytest.mark.slow  # a kernel of its own (the plug-in's source): the case above, end to end
-def test_a_plugin_raising_in_flight_is_one_line(tmp_path, capsys):
+def test_a_plugin_raising_in_flight_is_one_line_and_keeps_its_rows(tmp_path, capsys):
     plugin = tmp_path / "divides.py"
-    plugin.write_text(PATH_V1.replace("probe-path", "divides").replace("0.5 * t", "0.5 / (t - t)"))
+    text = PATH_V1.replace("probe-path", "divides").replace("0.5 * t", "0.5 * t / d")
+    zero = "    d = 1.0\n    if t >= 0.05:\n        d = 0.0\n"  # a division by zero from 0.05 s
+    plugin.write_text(text.replace("z3 = (0.0, 0.0, 0.0)\n", "z3 = (0.0, 0.0, 0.0)\n" + zero))
     out = tmp_path / "out"
     argv = ["run", "hover", "--plugin", str(plugin), "--out", str(out), "--set"]
     argv += ["trajectory.kind=divides", "--set", "controller.kind=pd"]
-    assert main([*argv, "--set", "simulation.duration=0.1"]) == 2
+    assert main([*argv, "--set", "simulation.duration=0.1"]) == 3
     err = capsys.readouterr().err.strip().splitlines()[-1]  # after "compiling flight kernels"
     assert "divides.py" in err and "raised ZeroDivisionError" in err and "internal" not in err
-    assert not out.exists()
+    assert "after t = 0.0490 s" in err
+    t = pq.read_table(out / "timeseries.parquet").column("t").to_numpy()
+    assert np.array_equal(t, np.arange(50) * 0.001)  # every row before t = 0.05 s, and no other
 
 
 def test_a_plugin_param_of_an_unknown_kind_is_refused_and_a_whole_number_is_a_float(

@@ -21,11 +21,17 @@ METRICS_VERSION = 2
 #: ``docs/metrics.md`` is generated from this table (``python -m quadwind.report.metrics_doc``)
 #: and the units travel in the Parquet schema of ``metrics.parquet``.
 METRICS = (
-    ("status", "", "'ok' or 'diverged' (the kernel's divergence guard; see `diverged_at`)"),
+    (
+        "status",
+        "",
+        "'ok', 'diverged' (the kernel's divergence guard; see `diverged_at`) or 'error' (a "
+        "plug-in's code raised in flight; the reason names it)",
+    ),
     (
         "diverged_at",
         "s",
-        "simulated time at which the divergence guard stopped the run; NaN for a run that finished",
+        "simulated time at which the divergence guard stopped the run (for an 'error', the time "
+        "of the last row logged before it); NaN for a run that finished",
     ),
     (
         "t_enter",

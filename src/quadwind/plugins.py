@@ -172,6 +172,18 @@ def _numba_summary(exc: Exception) -> str:
     return type(exc).__name__
 
 
+class RaisedInFlight(ConfigError):
+    """A plug-in's compiled code raised while the flight ran; the message names it.
+
+    ``quadwind.sim.run_kernel`` keeps the rows flown before it (a ``Status`` of ``error``).
+    """
+
+
+def user_specs(specs) -> list:
+    """The plug-in models among ``specs`` (the built-in ones left out)."""
+    return [s for s in specs if not s.source.get("builtin", True)]
+
+
 @contextmanager
 def compiling(specs):
     """Compile (or run) the kernel of the models ``specs``: a plug-in numba refuses is one line.
@@ -180,20 +192,21 @@ def compiling(specs):
     cannot compile, a result of the wrong shape) surfaces deep in the generated kernel; it
     is the user's input, not quadwind's bug: a :class:`ConfigError` naming the plug-in
     files (the one whose code numba points at, if it does) and numba's reason.  So is an
-    exception raised while the kernel runs (a division by zero, an index out of range):
-    the built-in models raise none, and numba's machine code says not where it came from.
+    exception raised while the kernel runs (a division by zero, an index out of range), as
+    :class:`RaisedInFlight`: the built-in models raise none, and numba's machine code says
+    not where it came from.
     """
     try:
         yield
     except Exception as exc:
         from numba.core.errors import NumbaError
 
-        users = [s for s in specs if not s.source.get("builtin", True)]
+        users = user_specs(specs)
         if not users or isinstance(exc, MemoryError | OSError):
             raise
         models = ", ".join(f"{s.family} model {s.name!r}" for s in users)
         if not isinstance(exc, NumbaError):
-            raise ConfigError(
+            raise RaisedInFlight(
                 f"plug-in {', '.join(str(s.source.get('file')) for s in users)}: {models}: "
                 f"its code raised {type(exc).__name__} in the flight: {exc} "
                 "(NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback)"

@@ -24,7 +24,13 @@ import numpy as np
 from . import memory, plugins
 from . import metrics as metrics_mod
 from .config import Config, ConfigError
-from .dispatch import FLIGHT_FAMILIES, announce_if_compiling, compile_guard, flight_kernel
+from .dispatch import (
+    FLIGHT_FAMILIES,
+    announce_if_compiling,
+    compile_guard,
+    flight_kernel,
+    is_compiled,
+)
 from .kernels import log as log_mod
 from .kernels.attitude import feedforward_state
 from .kernels.params import Aero, Disturbance, Layout, Sim, Vehicle
@@ -420,7 +426,12 @@ def config_hash(cfg: Config) -> str:
 
 @dataclass
 class Status:
-    """Outcome of a run: ``ok`` or ``diverged`` with the time and the reason."""
+    """Outcome of a run: ``ok``, ``diverged`` or ``error``, with the time and the reason.
+
+    ``diverged``: a guard stopped the flight at ``time``.  ``error``: a plug-in's compiled
+    code raised (the reason names the file, the model and the exception); ``time`` is that
+    of the last row logged before it, which the result keeps.
+    """
 
     state: str
     time: float = math.nan
@@ -433,6 +444,8 @@ class Status:
     def __str__(self) -> str:
         if self.ok:
             return "ok"
+        if self.state == "error":
+            return f"stopped by an error after t = {self.time:.4f} s: {self.reason}"
         return f"diverged at t = {self.time:.4f} s: {self.reason}"
 
 
@@ -648,6 +661,10 @@ def run_kernel(
 ):
     """Run the kernel for ``cfg``; return ``(log_rows, status)``. Releases the GIL.
 
+    A plug-in whose compiled code raises in flight gives the rows logged before it and a
+    status of ``error`` naming the exception (a plug-in numba cannot compile raises
+    :class:`ConfigError`).
+
     ``angles=False`` leaves the Euler-angle columns (``roll`` .. ``yaw_d``) NaN, for a caller
     that keeps only the metrics (a batch); every other column is the same, bit for bit.
     ``args``: ``kernel_args(cfg, angles)`` built already (a batch whose runs differ only in
@@ -660,10 +677,23 @@ def run_kernel(
         log = np.empty((n_log_rows(cfg), args.lay.ncol))
     fn = flight_kernel(cfg)
     specs = [cfg.selected(f) for f in FLIGHT_FAMILIES]
+    users = plugins.user_specs(specs)
+    if users:  # the kernel writes a row's time last: a row with its time is whole
+        log[:, 0] = math.nan
     call = (*args, rng, nbuf, log)
-    with compile_guard(fn, call), plugins.compiling(specs):  # another process compiling: wait
+    with compile_guard(fn, call):  # another process compiling: wait
         announce_if_compiling(fn, args=call)
-        code, nrow, fail_time = fn(*call)
+        try:
+            with plugins.compiling(specs):
+                code, nrow, fail_time = fn(*call)
+        except plugins.RaisedInFlight as exc:
+            if not is_compiled(fn, call):  # raised while compiling: not a flight
+                raise
+            # the data flown up to the exception is kept, as a divergence keeps its own
+            unwritten = np.flatnonzero(np.isnan(log[:, 0]))
+            nrow = int(unwritten[0]) if len(unwritten) else len(log)
+            last = float(log[nrow - 1, 0]) if nrow else 0.0
+            return log[:nrow], Status("error", last, str(exc))
     return log[:nrow], status_of(code, fail_time)
 
 
@@ -681,7 +711,8 @@ def simulate(config: Config, *, seed: int | None = None) -> Result:
     -------
     Result
         Logged time series and status.  A run that diverges returns what it computed up
-        to the divergence, with ``status.state == "diverged"``.
+        to the divergence, with ``status.state == "diverged"``; one whose plug-in raised in
+        flight, what it logged before that, with ``status.state == "error"``.
     """
     if not isinstance(config, Config):
         raise ConfigError(f"simulate() needs a quadwind Config, got {type(config).__name__}")

@@ -90,7 +90,11 @@ def core_columns(n: int) -> tuple:
 
 @njit(cache=True)
 def write_core(row, t, x, Om, Omc, qd, U1, u2, rd, psi, veh, aero, turbB, dist, vw, aw, angles):
-    """Fill the core columns of ``row`` for time ``t``.
+    """Fill the core columns of ``row`` for time ``t``, all but the time (column 0).
+
+    The caller writes the time once the whole row is written: a row whose time is
+    written is whole, so the rows of a flight that a plug-in's exception stopped mid-row
+    can be told from the one it left half written (``quadwind.sim.run_kernel``).
 
     ``rd`` is the path's output at ``t`` (position and its derivatives), ``psi`` the heading,
     ``qd``, ``U1``, ``u2`` what the controller commanded, ``vw`` the mean wind (E) at ``x``,
@@ -100,7 +104,6 @@ def write_core(row, t, x, Om, Omc, qd, U1, u2, rd, psi, veh, aero, turbB, dist, 
     ``angles`` false leaves the six Euler-angle columns NaN (a batch that keeps only metrics).
     """
     n = len(veh.spin)  # a compile-time constant: the rotor loops unroll
-    row[0] = t
     for i in range(13):
         row[1 + i] = x[i]
     q = (x[6], x[7], x[8], x[9])

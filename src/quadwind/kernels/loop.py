@@ -285,6 +285,7 @@ def bind(
                 if has_faults:
                     for i in range(nrot):
                         row[lay.fault + i] = eta[i]
+                row[0] = t  # last: a row with its time is whole (see write_core)
                 nrow += 1
             # guards on the state at t_k (after logging it, so the data up to it is kept)
             d0 = x[0] - rd[0][0]
