@@ -107,3 +107,16 @@ def test_a_broken_pipe_elsewhere_is_still_an_error(monkeypatch, capsys):
         os.close(r)
         assert errors.stdout_reader_gone()
     assert "error: Broken pipe" in capsys.readouterr().err
+
+
+def test_a_ctrl_c_while_the_parser_is_built_is_an_interruption(monkeypatch, capsys):
+    # quadwind serve relays a Ctrl-C to its child as soon as the command starts, which may
+    # be before main() has parsed the command line: that was an "internal error"
+    import quadwind.cli as cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["models"]) == 130
+    assert capsys.readouterr().err == "quadwind: interrupted\n"

@@ -186,10 +186,10 @@ def main(argv: list[str] | None = None) -> int:
 
     from ..schema import ConfigError
 
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    command = shlex.join(["quadwind", *(sys.argv[1:] if argv is None else argv)])
-    try:
+    try:  # a Ctrl-C while the parser is built is an interruption too, not a traceback
+        ap = build_parser()
+        args = ap.parse_args(argv)
+        command = shlex.join(["quadwind", *(sys.argv[1:] if argv is None else argv)])
         return int(args.func(args, command) or 0)
     except ConfigError as exc:
         print(f"quadwind: error: {exc}", file=sys.stderr)

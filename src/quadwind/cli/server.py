@@ -142,12 +142,18 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
             code = main(request["argv"])
         except SystemExit as exc:  # argparse's --help and its usage errors
             code = exc.code
+        except KeyboardInterrupt:  # a Ctrl-C relayed before main() was ready for it
+            print("quadwind: interrupted", file=sys.stderr)
+            code = 130
         code = exit_status(code)
-        main_thread = threading.main_thread()
-        for t in threading.enumerate():  # as the interpreter's exit: wait for them
-            if t is not main_thread and not t.daemon:
-                t.join()
-        run_exit_handlers()
+        try:
+            main_thread = threading.main_thread()
+            for t in threading.enumerate():  # as the interpreter's exit: wait for them
+                if t is not main_thread and not t.daemon:
+                    t.join()
+            run_exit_handlers()
+        except KeyboardInterrupt:  # a second Ctrl-C after the command: its status stands
+            pass
         done.set()
         conn.sendall(f"exit {code}\n".encode())
     except BaseException as exc:  # noqa: BLE001 - the child must end here, whatever happened
