@@ -187,3 +187,23 @@ def test_docs_metrics_page_is_generated_from_the_code():
     )
     for name, unit, _ in metrics_mod.METRICS:
         assert f"| `{name}` | {unit or '-'} |" in page
+
+
+def test_plot_leaves_the_users_backend_figures_and_style_as_they_were(ok_res):
+    matplotlib = pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    backend = matplotlib.get_backend()
+    plt.switch_backend("pdf")  # the user's: any other than the commands' Agg
+    try:
+        mine = plt.figure()
+        with matplotlib.rc_context({"font.size": 17.0}):  # the user's style
+            figs = ok_res.plot()
+            # switching the backend of a loaded pyplot closed every figure of the user
+            assert matplotlib.get_backend() == "pdf" and plt.fignum_exists(mine.number)
+            assert plt.rcParams["font.size"] == 17.0 and not plt.rcParams["svg.hashsalt"]
+        title = figs["path"].axes[1].title  # drawn in the house style all the same
+        assert title.get_fontsize() == 11
+    finally:
+        plt.close("all")
+        plt.switch_backend(backend)

@@ -623,22 +623,24 @@ class Result:
         """
         from .optional import require
         from .report import runs as run_figures  # a convenience that calls up a layer
+        from .report.figures import guest_of_the_user
 
         require("matplotlib", "plot")  # the pip command, not a ModuleNotFoundError mid-figure
 
         cols = {c: self.data[:, j] for j, c in enumerate(self.columns)}
         cols["_status"] = self.status.state
         runs = {self._label(): cols}
-        if out is None:
-            return run_figures.figures(runs, self._label())
-        from . import outdir
+        with guest_of_the_user():  # the user's backend, figures and style stay
+            if out is None:
+                return run_figures.figures(runs, self._label())
+            from . import outdir
 
-        # it wrote over a user's path.png: the folder is claimed as the CLI's plot claims it
-        with outdir.claim(out, "figures", run_figures.is_figure_file, "Result.plot(out)") as (
-            where,
-            _,
-        ):
-            return run_figures.standard_figures(runs, self._label(), where)
+            # it wrote over a user's path.png: the folder is claimed as the CLI's plot claims it
+            with outdir.claim(out, "figures", run_figures.is_figure_file, "Result.plot(out)") as (
+                where,
+                _,
+            ):
+                return run_figures.standard_figures(runs, self._label(), where)
 
 
 def status_of(code: int, fail_time: float) -> Status:

@@ -9,6 +9,7 @@ lazily (it is an optional dependency: ``pip install quadwind[plot]``).
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -17,24 +18,51 @@ COLORS = {"desired": "#d62728", "rsmc": "#1f77b4", "pd": "#2ca02c"}
 LABELS = {"desired": "desired", "rsmc": "RSMC", "pd": "PD"}
 
 
+#: the house style of every figure (the SVG salt makes the files byte-reproducible)
+STYLE = {
+    "figure.dpi": 110,
+    "font.size": 10,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "axes.titlesize": 11,
+    "legend.fontsize": 9,
+    "svg.hashsalt": "quadwind",
+}
+
+_guest = False  # drawing in a user's session (Result.plot): see guest_of_the_user
+
+
 def _plt():
     import matplotlib
 
-    matplotlib.use("Agg")
+    if not _guest:  # a quadwind command owns its process: files only, no display
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    plt.rcParams.update(
-        {
-            "figure.dpi": 110,
-            "font.size": 10,
-            "axes.grid": True,
-            "grid.alpha": 0.3,
-            "axes.titlesize": 11,
-            "legend.fontsize": 9,
-            "svg.hashsalt": "quadwind",
-        }
-    )
+    if not _guest:
+        plt.rcParams.update(STYLE)
     return plt
+
+
+@contextmanager
+def guest_of_the_user():
+    """Draw in the user's session (a notebook's ``Result.plot()``) and leave it as it was.
+
+    The commands switch matplotlib to Agg and set the house style for the whole process;
+    in a notebook that closed every open figure of the user (``matplotlib.use`` switches
+    the backend of a loaded pyplot) and restyled all the figures drawn after.  Here the
+    backend stays the user's, and the house style holds only inside the block.
+    """
+    import matplotlib
+
+    global _guest
+    was = _guest
+    _guest = True
+    try:
+        with matplotlib.rc_context(STYLE):
+            yield
+    finally:
+        _guest = was
 
 
 def table_to_columns(table) -> dict:
