@@ -242,8 +242,6 @@ def _fingerprints(args) -> tuple:
 
 def _signature(fn, args):
     """numba's types of ``args``, the key of ``fn``'s machine code; None if one has none."""
-    if args is None:
-        return None
     try:
         return tuple(fn.typeof_pyval(a) for a in args)
     except ValueError:  # a plug-in's bundle numba cannot type: the call says so, in context
