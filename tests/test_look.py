@@ -100,6 +100,22 @@ def test_compare_overlays_runs_and_tabulates_their_metrics(runs, capsys):
         assert _png_has_content(out / f"{name}.png")
 
 
+def test_compare_says_a_run_a_plugin_stopped_was_stopped_by_an_error_not_diverged(runs, tmp_path):
+    from quadwind.runs import look
+    from quadwind.sim import Result, Status
+
+    _, a, _ = runs
+    res = quadwind.simulate(quadwind.load("paper-s1", SHORT[1::2]))  # the runs' own config
+    why = "plug-in p.py: trajectory model 'p': its code raised ZeroDivisionError in the flight"
+    stopped = Result(res.data[:50], res.config, Status("error", float(res.data[49, 0]), why))
+    stopped.save(tmp_path / "stopped")
+    table = look.compare_table([a, tmp_path / "stopped"])
+    row = next(r for r in table.splitlines() if r.startswith("| stopped |"))
+    assert row.startswith("| stopped | stopped by an error after 0.49 s |"), row
+    assert "diverged" not in table  # it said "diverged at 0.49 s"
+    assert look.read_run(tmp_path / "stopped")[0]["_status"] == "stopped by an error after 0.49 s"
+
+
 def test_compare_never_writes_into_a_users_folder(runs, tmp_path):
     _, a, b = runs
     mine = tmp_path / "mine"

@@ -64,11 +64,22 @@ def read_run(d) -> tuple[dict, dict]:
             raise _damaged(d / "meta.json", exc) from None
         if not isinstance(meta, dict):
             raise _damaged(d / "meta.json", "not a JSON object")
-    st = meta.get("status", "ok")
-    cols["_status"] = (
-        st if st == "ok" else f"diverged at t = {meta.get('diverged_at', math.nan):.2f} s"
-    )
+    cols["_status"] = status_text(meta.get("status", "ok"), meta.get("diverged_at", math.nan))
     return cols, meta
+
+
+def status_text(state: str, at) -> str:
+    """A run's status in a few words: ``ok``, ``diverged at 1.23 s`` or ``stopped by an error
+    after 1.23 s`` (a plug-in raised in flight).
+
+    ``at`` is ``diverged_at`` (for an ``error``, the time of the last row logged before it).
+    """
+    if state == "ok":
+        return state
+    at = math.nan if at is None else at  # metrics.json writes an undefined time as null
+    if state == "error":
+        return f"stopped by an error after {at:.2f} s"
+    return f"{state} at {at:.2f} s"
 
 
 def _damaged(f: Path, why) -> ConfigError:
@@ -131,8 +142,8 @@ def compare_table(dirs, labels=None) -> str:
         cells = [label]
         for k in COMPARE_METRICS:
             v = m.get(k)
-            if k == "status" and v != "ok":
-                v = f"diverged at {m.get('diverged_at', math.nan):.2f} s"
+            if k == "status":  # an error (a plug-in raised) said "diverged" here
+                v = status_text(v, m.get("diverged_at"))
             cells.append(
                 v if isinstance(v, str) else ("n/a" if not math.isfinite(v) else f"{v:.4g}")
             )
