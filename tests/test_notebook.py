@@ -157,6 +157,23 @@ def test_save_never_writes_over_what_it_did_not_write(res, tmp_path):
     assert (again / "timeseries.parquet").is_file() and not (again / "timeseries.csv").exists()
 
 
+def test_save_refusals_name_its_arguments_not_the_command_lines(res, tmp_path):
+    # they said "--out ...: directory exists and is not empty; use --force to replace"
+    ours = res.save(tmp_path / "ours")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    theirs = res.save(tmp_path / "theirs")
+    (theirs / "notes.txt").write_text("mine")
+    said = []
+    for out, force in ((ours, False), (mine, True), (theirs, True), ("", False)):
+        with pytest.raises(quadwind.ConfigError) as err:
+            res.save(out, force=force)
+        said.append(str(err.value))
+    assert all(s.startswith("Result.save(out) ") and "--" not in s for s in said), said
+    assert said[0].endswith("use force=True to replace") and "an empty path" in said[3]
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [

@@ -181,20 +181,19 @@ def check_owned(out: Path, force: bool, what: str = "--out") -> None:
     """Refuse a non-empty directory ``out`` unless ``force`` and it is ours, all of it."""
     if not out.is_dir() or not any(out.iterdir()):
         return
+    flag = "--force" if what.startswith("--") else "force=True"  # no command line in Python
     if not is_ours(out):
         raise ConfigError(
             f"{what} {out}: directory exists, is not empty and was not written by quadwind; "
-            "choose another directory (--force never deletes files quadwind did not write)"
+            f"choose another directory ({flag} never deletes files quadwind did not write)"
         )
     if not force:
-        raise ConfigError(
-            f"{what} {out}: directory exists and is not empty; use --force to replace"
-        )
+        raise ConfigError(f"{what} {out}: directory exists and is not empty; use {flag} to replace")
     extra = foreign_files(out)
     if extra:
         raise ConfigError(
             f"{what} {out}: holds files quadwind did not write ({', '.join(extra[:3])}); "
-            "--force replaces only quadwind's own output: move them first"
+            f"{flag} replaces only quadwind's own output: move them first"
         )
 
 

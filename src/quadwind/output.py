@@ -202,28 +202,29 @@ def write_text_atomic(path: Path, text: str) -> Path:
     return write_atomic(path, lambda p: p.write_text(text))
 
 
-def check_out(out: Path, force: bool = False) -> Path:
+def check_out(out: Path, force: bool = False, what: str = "--out") -> Path:
     """Refuse an ``--out`` that quadwind must not or cannot write (see :mod:`.outdir`).
 
     A file, a dangerous or unwritable target, a non-empty directory without ``force``, and a
     non-empty directory quadwind did not write (even with ``force``) are refused.  What the
     check saw is remembered: the final rename of :func:`atomic_dir` refuses a directory that
-    appeared meanwhile.
+    appeared meanwhile.  ``what`` names the target in a refusal (``Result.save(out)`` in
+    Python, where there is no ``--out``).
     """
-    out = outdir.check_target(out)
-    outdir.check_owned(out, force)
+    out = outdir.check_target(out, what)
+    outdir.check_owned(out, force, what)
     outdir.remember(out)
     return out
 
 
 @contextmanager
-def atomic_dir(out: Path, force: bool = False, kind: str = "run"):
+def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "--out"):
     """Yield a temporary directory that replaces ``out`` only if the block succeeds.
 
     The temporary sibling is removed on every failure path; it carries our marker (so
     :func:`quadwind.outdir.clean_stale` may remove it after a kill) and the umask's mode.
     """
-    out = check_out(out, force)
+    out = check_out(out, force, what)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         outdir.clean_stale(out.parent)
@@ -233,7 +234,7 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run"):
             outdir.write_marker(tmp, kind)
             yield tmp
             outdir.write_marker(tmp, kind)
-            _swap_in(tmp, out)
+            _swap_in(tmp, out, what)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
@@ -241,34 +242,34 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run"):
         outdir.forget(out)
 
 
-def _written_first(out: Path) -> ConfigError:
+def _written_first(out: Path, what: str = "--out") -> ConfigError:
     return ConfigError(
-        f"--out {out}: another command wrote it first (another quadwind into the same --out?); "
+        f"{what} {out}: another command wrote it first (another quadwind into the same folder?); "
         "this result was not written"
     )
 
 
-def _swap_in(tmp: Path, out: Path) -> None:
+def _swap_in(tmp: Path, out: Path, what: str = "--out") -> None:
     """Rename ``tmp`` to ``out``: claim ``out`` if it is new, else replace what was checked."""
     if not outdir.unchanged(out):
         raise ConfigError(
-            f"--out {out}: was created or replaced by someone else while this command ran "
-            "(another quadwind into the same --out?); this result was not written"
+            f"{what} {out}: was created or replaced by someone else while this command ran "
+            "(another quadwind into the same folder?); this result was not written"
         )
     if not out.exists():
-        outdir.claim_empty(out)  # atomic: of two racing writers, one gets the directory
+        outdir.claim_empty(out, what)  # atomic: of two racing writers, one gets the directory
     if not any(out.iterdir()):
         try:
             os.replace(tmp, out)  # onto the empty directory we (or the user) made
         except OSError as exc:
             if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
                 raise
-            raise _written_first(out) from None
+            raise _written_first(out, what) from None
         return
     # only a directory that was there at the check (--force) is replaced: one that another
     # writer filled since (it was absent or empty when checked) is theirs
     if not outdir.unchanged(out):
-        raise _written_first(out)
+        raise _written_first(out, what)
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     os.replace(out, old)
     os.replace(tmp, out)
@@ -287,9 +288,14 @@ def write_run_files(
 
 
 def write_run(
-    out: Path, result: Result, fmt: str = "parquet", force: bool = False, command: str = ""
+    out: Path,
+    result: Result,
+    fmt: str = "parquet",
+    force: bool = False,
+    command: str = "",
+    what: str = "--out",
 ) -> Path:
-    """Write a run directory atomically."""
-    with atomic_dir(out, force) as tmp:
+    """Write a run directory atomically; ``what`` names ``out`` in a refusal."""
+    with atomic_dir(out, force, what=what) as tmp:
         write_run_files(tmp, result, fmt, command=command)
     return Path(out)

@@ -612,7 +612,11 @@ class Result:
             raise ConfigError(f"Result.save(format={format!r}): allowed: 'parquet', 'csv'")
         if not isinstance(force, bool):
             raise ConfigError(f"Result.save(force={force!r}): allowed: True, False")
-        return write_run(Path(out), self, fmt=format, force=force, command="Result.save")
+        # a refusal names the argument, not the command line's --out and --force ('' is
+        # refused as empty, not taken for the working directory as Path('') is)
+        return write_run(
+            out, self, fmt=format, force=force, command="Result.save", what="Result.save(out)"
+        )
 
     def plot(self, out=None):
         """The standard run figures (path, states, errors, rotors, wind, disturbance).
