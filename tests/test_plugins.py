@@ -505,6 +505,8 @@ def test_a_plugin_raising_in_flight_keeps_the_whole_rows_flown_before_it(monkeyp
     res = quadwind.simulate(quadwind.load("hover", ["simulation.duration=1"]))
     assert len(res) == 0 and res.status.state == "error" and res.status.time == 0.0
     assert res.simulated_time == 0.0 and math.isnan(res.metrics()["rms_pos_after20"])
+    with pytest.raises(ValueError, match="logged no row; status: stopped by an error after t = 0"):
+        res.final_state  # noqa: B018  (it was numpy's IndexError: index -1 is out of bounds)
 
 
 def test_a_plugin_raising_in_flight_writes_its_run_says_so_in_one_line_and_exits_3(

@@ -531,6 +531,9 @@ class Result:
 
     @property
     def final_state(self) -> np.ndarray:
+        """The state of the last logged row (position, velocity, quaternion, rates)."""
+        if not len(self):  # a plug-in raised before the first row: IndexError, index -1
+            raise ValueError(f"final_state: the run logged no row; status: {self.status}")
         return self.data[-1, 1:14].copy()
 
     @property
