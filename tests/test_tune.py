@@ -155,3 +155,26 @@ def test_a_flight_too_short_for_the_objective_is_refused_before_any(tmp_path, ca
         tune_mod.check_duration(
             short, Objective(metric="final_pos_err", effort_metric="peak_rotor_after20")
         )
+
+
+def test_a_plugin_raising_in_flight_stops_the_tuning_in_one_line(
+    base, tmp_path, capsys, monkeypatch
+):
+    from quadwind.cli import main
+
+    real = tune_mod.simulate_batch
+
+    def raising(cfg, n, **kw):  # the last flight's plug-in raised (status "error")
+        res = real(cfg, n, **kw)
+        res.metrics["status"][-1], res.metrics["diverged_at"][-1] = "error", 0.049
+        res.metrics["reason"][-1] = "plug-in p.py: trajectory model 'p': its code raised Oops"
+        return res
+
+    monkeypatch.setattr(tune_mod, "simulate_batch", raising)
+    args = ["tune", "paper-s1", *(a for s in SETS for a in ("--set", s)), "--controller", "pd"]
+    args += ["--trials", "2", "--seeds", "2", "--heldout", "1", "--out", str(tmp_path / "t")]
+    assert main([*args, "--no-progress"]) == 2  # was 0: "best of 2 trials", no word of it
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "tune: run 1 stopped by an error after t = 0.0490 s: plug-in p.py:" in err
+    assert not (tmp_path / "t" / "best.toml").exists()

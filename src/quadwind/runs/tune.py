@@ -206,6 +206,14 @@ def evaluate(cfg: Config, spec: TuneSpec, start: int, n: int, threads: int = 0):
     m = res.metrics
     dur = cfg.simulation.duration
     rows = [{k: m[k][i] for k in m} for i in range(n)]
+    # a plug-in that raised is the user's code to fix, not gains to score: scored as a
+    # divergence, every trial of a raising plug-in came out "best of N trials", exit 0
+    for r in rows:
+        if r["status"] == "error":
+            raise ConfigError(
+                f"tune: run {r['run']} stopped by an error after t = {r['diverged_at']:.4f} s: "
+                f"{r['reason']}"
+            )
     scores = [spec.objective.score(r, dur) for r in rows]
     return sum(scores) / n, rows, scores
 
