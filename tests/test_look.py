@@ -8,6 +8,7 @@ import json
 import math
 import os
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -235,6 +236,24 @@ def test_animate_writes_a_gif_whose_frames_move(runs, tmp_path):
     assert np.abs(frames[0] - frames[1]).mean() > 0.1  # the vehicle and cursor moved
     assert main(["animate", str(a), "--out", str(gif)]) == 2  # no silent overwrite
     assert main(["animate", str(a), "--out", str(tmp_path / "f.avi")]) == 2
+
+
+def test_animate_a_plugin_runs_folder_with_allow_plugins(runs, tmp_path, capsys):
+    # a plug-in run's config.toml names its files: the refusal offered --allow-plugins,
+    # which animate did not accept ("unrecognized arguments"), so none could be animated
+    _, a, _ = runs
+    run = tmp_path / "plugin-run"
+    shutil.copytree(a, run)
+    spiral = Path(__file__).resolve().parents[1] / "examples" / "plugins" / "spiral.py"
+    text = (run / "config.toml").read_text()
+    assert text.count("\nfiles = []\n") == 1
+    (run / "config.toml").write_text(text.replace("\nfiles = []\n", f'\nfiles = ["{spiral}"]\n'))
+    gif = tmp_path / "flight.gif"
+    assert main(["animate", str(run), "--out", str(gif)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "allow them with --allow-plugins" in err and not gif.exists()
+    assert main(["animate", str(run), "--out", str(gif), "--allow-plugins"]) == 0
+    assert gif.stat().st_size > 0
 
 
 def test_vehicle_list_and_show(capsys):

@@ -124,6 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", help="a 'quadwind run' folder")
     p.add_argument("--out", required=True, help="FILE.gif, FILE.html or FILE.mp4 (needs ffmpeg)")
     p.add_argument("--force", action="store_true", help="replace an existing file")
+    _add_plugin_args(p)  # the vehicle's geometry comes from its config, which may name them
     p.set_defaults(func=commands.animate)
 
     p = sub.add_parser("vehicle", help="list or print the vehicle presets")

@@ -175,13 +175,17 @@ def compare(args, command: str) -> int:
 
 
 def animate(args, command: str) -> int:
+    from .. import plugins
     from ..runs.look import animate_run, check_animation_target, read_run
 
     target = check_animation_target(args.out)
     read_run(args.dir)  # a bad folder is refused before the target is touched
     if target.exists() and not args.force:
         raise ConfigError(f"--out {target}: exists; use --force to replace it")
-    path = animate_run(args.dir, target)
+    plugins.load_files(args.plugins)
+    # a plug-in run's config.toml names its files: the refusal offered --allow-plugins,
+    # which animate did not have, so no plug-in run could be animated
+    path = animate_run(args.dir, target, allow_plugins=args.allow_plugins)
     print(f"animation -> {path}")
     return 0
 

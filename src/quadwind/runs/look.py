@@ -208,8 +208,12 @@ def check_animation_target(path) -> Path:
     return p
 
 
-def animate_run(d, path) -> Path:
-    """Render one run folder as an animation (``.gif``, ``.html`` or ``.mp4``)."""
+def animate_run(d, path, allow_plugins: bool = False) -> Path:
+    """Render one run folder as an animation (``.gif``, ``.html`` or ``.mp4``).
+
+    The rotor positions come from the folder's ``config.toml``; ``allow_plugins`` loads the
+    plug-in files it names (a plug-in run's), which run code.
+    """
     require("matplotlib", "plot")
     path = check_animation_target(path)
     from ..config import load as load_config
@@ -218,6 +222,6 @@ def animate_run(d, path) -> Path:
 
     d = Path(d)
     cols, meta = read_run(d)
-    positions, _ = geometry(load_config(str(d / "config.toml")))
+    positions, _ = geometry(load_config(str(d / "config.toml"), allow_plugins=allow_plugins))
     title = _title(d, meta)
     return animate(cols, np.asarray(positions), path, title)
