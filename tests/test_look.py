@@ -256,6 +256,21 @@ def test_animate_a_plugin_runs_folder_with_allow_plugins(runs, tmp_path, capsys)
     assert gif.stat().st_size > 0
 
 
+def test_animate_refuses_a_run_that_logged_no_row_in_one_line(runs, tmp_path, capsys):
+    from quadwind.sim import Result, Status, columns
+
+    _, a, _ = runs
+    cfg = quadwind.load(str(a / "config.toml"))
+    why = "plug-in p.py: trajectory model 'p': its code raised ZeroDivisionError in the flight"
+    empty = Result(np.empty((0, len(columns(cfg)))), cfg, Status("error", 0.0, why))
+    run = empty.save(tmp_path / "no-row")  # a plug-in that raised at t = 0
+    gif = tmp_path / "flight.gif"
+    assert main(["animate", str(run), "--out", str(gif)]) == 2  # was 1: an internal error
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "internal" not in err and not gif.exists()
+    assert "no-row: the run logged no row (stopped by an error after 0.00 s)" in err
+
+
 def test_vehicle_list_and_show(capsys):
     assert main(["vehicle", "list"]) == 0
     names = [ln.split()[0] for ln in capsys.readouterr().out.splitlines()]

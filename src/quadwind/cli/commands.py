@@ -176,10 +176,10 @@ def compare(args, command: str) -> int:
 
 def animate(args, command: str) -> int:
     from .. import plugins
-    from ..runs.look import animate_run, check_animation_target, read_run
+    from ..runs.look import animate_run, check_animation_target, read_animation_source
 
     target = check_animation_target(args.out)
-    read_run(args.dir)  # a bad folder is refused before the target is touched
+    read_animation_source(args.dir)  # a bad folder is refused before the target is touched
     if target.exists() and not args.force:
         raise ConfigError(f"--out {target}: exists; use --force to replace it")
     plugins.load_files(args.plugins)

@@ -208,6 +208,14 @@ def check_animation_target(path) -> Path:
     return p
 
 
+def read_animation_source(d) -> tuple[dict, dict]:
+    """:func:`read_run`, refusing a run that logged no row (nothing to animate)."""
+    cols, meta = read_run(d)
+    if not len(cols["t"]):  # a plug-in raised before the first row: a NumPy error mid-figure
+        raise ConfigError(f"{d}: the run logged no row ({cols['_status']}); nothing to animate")
+    return cols, meta
+
+
 def animate_run(d, path, allow_plugins: bool = False) -> Path:
     """Render one run folder as an animation (``.gif``, ``.html`` or ``.mp4``).
 
@@ -221,7 +229,7 @@ def animate_run(d, path, allow_plugins: bool = False) -> Path:
     from ..sim import geometry
 
     d = Path(d)
-    cols, meta = read_run(d)
+    cols, meta = read_animation_source(d)
     positions, _ = geometry(load_config(str(d / "config.toml"), allow_plugins=allow_plugins))
     title = _title(d, meta)
     return animate(cols, np.asarray(positions), path, title)
