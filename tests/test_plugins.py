@@ -525,12 +525,18 @@ def test_a_plugin_raising_in_flight_writes_its_run_says_so_in_one_line_and_exits
     assert "ZeroDivisionError" in meta["reason"]
 
 
-@pytest.mark.slow  # a kernel of its own (the plug-in's source): the case above, end to end
-def test_a_plugin_raising_in_flight_is_one_line_and_keeps_its_rows(tmp_path, capsys):
+def _divides(tmp_path) -> Path:
+    """PATH_V1 as ``divides.py``, whose path divides by zero from t = 0.05 s."""
     plugin = tmp_path / "divides.py"
     text = PATH_V1.replace("probe-path", "divides").replace("0.5 * t", "0.5 * t / d")
     zero = "    d = 1.0\n    if t >= 0.05:\n        d = 0.0\n"  # a division by zero from 0.05 s
     plugin.write_text(text.replace("z3 = (0.0, 0.0, 0.0)\n", "z3 = (0.0, 0.0, 0.0)\n" + zero))
+    return plugin
+
+
+@pytest.mark.slow  # a kernel of its own (the plug-in's source): the case above, end to end
+def test_a_plugin_raising_in_flight_is_one_line_and_keeps_its_rows(tmp_path, capsys):
+    plugin = _divides(tmp_path)
     out = tmp_path / "out"
     argv = ["run", "hover", "--plugin", str(plugin), "--out", str(out), "--set"]
     argv += ["trajectory.kind=divides", "--set", "controller.kind=pd"]
@@ -540,6 +546,25 @@ def test_a_plugin_raising_in_flight_is_one_line_and_keeps_its_rows(tmp_path, cap
     assert "after t = 0.0490 s" in err
     t = pq.read_table(out / "timeseries.parquet").column("t").to_numpy()
     assert np.array_equal(t, np.arange(50) * 0.001)  # every row before t = 0.05 s, and no other
+
+
+def test_a_plugin_raising_in_flight_as_python_names_its_line_not_the_same_hint(tmp_path):
+    # under NUMBA_DISABLE_JIT=1 the line ended "(NUMBA_DISABLE_JIT=1 runs it as Python, with
+    # a traceback)": the same line again, no traceback and no place
+    plugin = _divides(tmp_path)
+    lines = plugin.read_text().splitlines()
+    line = next(n for n, text in enumerate(lines, 1) if "/ d" in text)  # the division
+    argv = ["run", "hover", "--plugin", str(plugin), "--set", "trajectory.kind=divides"]
+    argv += ["--set", "controller.kind=pd", "--set", "simulation.duration=0.1", "--quiet"]
+    p = subprocess.run(
+        [sys.executable, "-m", "quadwind", *argv, "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, NUMBA_DISABLE_JIT="1"),
+    )
+    err = p.stderr.strip()
+    assert p.returncode == 3 and err.count("\n") == 0, err
+    assert "raised ZeroDivisionError" in err and err.endswith(f"(at {plugin} line {line})"), err
 
 
 def test_a_plugin_param_of_an_unknown_kind_is_refused_and_a_whole_number_is_a_float(

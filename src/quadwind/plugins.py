@@ -184,6 +184,27 @@ def user_specs(specs) -> list:
     return [s for s in specs if not s.source.get("builtin", True)]
 
 
+def _where_it_raised(exc: Exception, users) -> str:
+    """The line of the plug-in that raised ``exc`` if it ran as Python, else how to find it.
+
+    Under ``NUMBA_DISABLE_JIT=1`` the hint to set it was no help: the same line again.
+    """
+    from numba.core import config
+
+    if not config.DISABLE_JIT:
+        return "(NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback)"
+    copies = {}
+    for spec in users:  # the code runs from its copy in the cache, with the same lines
+        copy = getattr(sys.modules.get(spec.source.get("module", "")), "__file__", None)
+        if copy:
+            copies[os.path.realpath(copy)] = spec.source.get("file")
+    frames = traceback.extract_tb(exc.__traceback__)
+    for frame in reversed(frames):
+        if os.path.realpath(frame.filename) in copies:
+            return f"(at {copies[os.path.realpath(frame.filename)]} line {frame.lineno})"
+    return f"(at {frames[-1].filename} line {frames[-1].lineno})" if frames else ""
+
+
 @contextmanager
 def compiling(specs):
     """Compile (or run) the kernel of the models ``specs``: a plug-in numba refuses is one line.
@@ -209,7 +230,7 @@ def compiling(specs):
             raise RaisedInFlight(
                 f"plug-in {', '.join(str(s.source.get('file')) for s in users)}: {models}: "
                 f"its code raised {type(exc).__name__} in the flight: {exc} "
-                "(NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback)"
+                + _where_it_raised(exc, users)
             ) from None
         text = str(exc)
         blamed = []
