@@ -214,11 +214,13 @@ def test_plot_leaves_the_users_backend_figures_and_style_as_they_were(ok_res):
     plt.switch_backend("pdf")  # the user's: any other than the commands' Agg
     try:
         mine = plt.figure()
-        with matplotlib.rc_context({"font.size": 17.0}):  # the user's style
+        # the user's style; a salt of their own, since a command run earlier in the process
+        # (test_look's, before this file) set the house style for the whole process
+        with matplotlib.rc_context({"font.size": 17.0, "svg.hashsalt": "mine"}):
             figs = ok_res.plot()
             # switching the backend of a loaded pyplot closed every figure of the user
             assert matplotlib.get_backend() == "pdf" and plt.fignum_exists(mine.number)
-            assert plt.rcParams["font.size"] == 17.0 and not plt.rcParams["svg.hashsalt"]
+            assert plt.rcParams["font.size"] == 17.0 and plt.rcParams["svg.hashsalt"] == "mine"
         title = figs["path"].axes[1].title  # drawn in the house style all the same
         assert title.get_fontsize() == 11
     finally:
