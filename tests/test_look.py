@@ -8,6 +8,7 @@ import json
 import math
 import os
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,6 +99,22 @@ def test_compare_overlays_runs_and_tabulates_their_metrics(runs, capsys):
     assert all(f"{h} (" in table for h in HEADLINE if METRIC_UNITS[h])
     for name in ("compare_path", "compare_errors", "compare_rotors"):
         assert _png_has_content(out / f"{name}.png")
+
+
+def test_compare_says_a_run_a_plugin_stopped_was_stopped_by_an_error_not_diverged(runs, tmp_path):
+    from quadwind.runs import look
+    from quadwind.sim import Result, Status
+
+    _, a, _ = runs
+    res = quadwind.simulate(quadwind.load("paper-s1", SHORT[1::2]))  # the runs' own config
+    why = "plug-in p.py: trajectory model 'p': its code raised ZeroDivisionError in the flight"
+    stopped = Result(res.data[:50], res.config, Status("error", float(res.data[49, 0]), why))
+    stopped.save(tmp_path / "stopped")
+    table = look.compare_table([a, tmp_path / "stopped"])
+    row = next(r for r in table.splitlines() if r.startswith("| stopped |"))
+    assert row.startswith("| stopped | stopped by an error after 0.49 s |"), row
+    assert "diverged" not in table  # it said "diverged at 0.49 s"
+    assert look.read_run(tmp_path / "stopped")[0]["_status"] == "stopped by an error after 0.49 s"
 
 
 def test_compare_never_writes_into_a_users_folder(runs, tmp_path):
@@ -219,6 +236,39 @@ def test_animate_writes_a_gif_whose_frames_move(runs, tmp_path):
     assert np.abs(frames[0] - frames[1]).mean() > 0.1  # the vehicle and cursor moved
     assert main(["animate", str(a), "--out", str(gif)]) == 2  # no silent overwrite
     assert main(["animate", str(a), "--out", str(tmp_path / "f.avi")]) == 2
+
+
+def test_animate_a_plugin_runs_folder_with_allow_plugins(runs, tmp_path, capsys):
+    # a plug-in run's config.toml names its files: the refusal offered --allow-plugins,
+    # which animate did not accept ("unrecognized arguments"), so none could be animated
+    _, a, _ = runs
+    run = tmp_path / "plugin-run"
+    shutil.copytree(a, run)
+    spiral = Path(__file__).resolve().parents[1] / "examples" / "plugins" / "spiral.py"
+    text = (run / "config.toml").read_text()
+    assert text.count("\nfiles = []\n") == 1
+    (run / "config.toml").write_text(text.replace("\nfiles = []\n", f'\nfiles = ["{spiral}"]\n'))
+    gif = tmp_path / "flight.gif"
+    assert main(["animate", str(run), "--out", str(gif)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "allow them with --allow-plugins" in err and not gif.exists()
+    assert main(["animate", str(run), "--out", str(gif), "--allow-plugins"]) == 0
+    assert gif.stat().st_size > 0
+
+
+def test_animate_refuses_a_run_that_logged_no_row_in_one_line(runs, tmp_path, capsys):
+    from quadwind.sim import Result, Status, columns
+
+    _, a, _ = runs
+    cfg = quadwind.load(str(a / "config.toml"))
+    why = "plug-in p.py: trajectory model 'p': its code raised ZeroDivisionError in the flight"
+    empty = Result(np.empty((0, len(columns(cfg)))), cfg, Status("error", 0.0, why))
+    run = empty.save(tmp_path / "no-row")  # a plug-in that raised at t = 0
+    gif = tmp_path / "flight.gif"
+    assert main(["animate", str(run), "--out", str(gif)]) == 2  # was 1: an internal error
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "internal" not in err and not gif.exists()
+    assert "no-row: the run logged no row (stopped by an error after 0.00 s)" in err
 
 
 def test_vehicle_list_and_show(capsys):

@@ -157,6 +157,23 @@ def test_save_never_writes_over_what_it_did_not_write(res, tmp_path):
     assert (again / "timeseries.parquet").is_file() and not (again / "timeseries.csv").exists()
 
 
+def test_save_refusals_name_its_arguments_not_the_command_lines(res, tmp_path):
+    # they said "--out ...: directory exists and is not empty; use --force to replace"
+    ours = res.save(tmp_path / "ours")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    theirs = res.save(tmp_path / "theirs")
+    (theirs / "notes.txt").write_text("mine")
+    said = []
+    for out, force in ((ours, False), (mine, True), (theirs, True), ("", False)):
+        with pytest.raises(quadwind.ConfigError) as err:
+            res.save(out, force=force)
+        said.append(str(err.value))
+    assert all(s.startswith("Result.save(out) ") and "--" not in s for s in said), said
+    assert said[0].endswith("use force=True to replace") and "an empty path" in said[3]
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
@@ -197,11 +214,13 @@ def test_plot_leaves_the_users_backend_figures_and_style_as_they_were(ok_res):
     plt.switch_backend("pdf")  # the user's: any other than the commands' Agg
     try:
         mine = plt.figure()
-        with matplotlib.rc_context({"font.size": 17.0}):  # the user's style
+        # the user's style; a salt of their own, since a command run earlier in the process
+        # (test_look's, before this file) set the house style for the whole process
+        with matplotlib.rc_context({"font.size": 17.0, "svg.hashsalt": "mine"}):
             figs = ok_res.plot()
             # switching the backend of a loaded pyplot closed every figure of the user
             assert matplotlib.get_backend() == "pdf" and plt.fignum_exists(mine.number)
-            assert plt.rcParams["font.size"] == 17.0 and not plt.rcParams["svg.hashsalt"]
+            assert plt.rcParams["font.size"] == 17.0 and plt.rcParams["svg.hashsalt"] == "mine"
         title = figs["path"].axes[1].title  # drawn in the house style all the same
         assert title.get_fontsize() == 11
     finally:
