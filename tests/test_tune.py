@@ -173,7 +173,7 @@ def test_a_plugin_raising_in_flight_stops_the_tuning_in_one_line(
     monkeypatch.setattr(tune_mod, "simulate_batch", raising)
     args = ["tune", "paper-s1", *(a for s in SETS for a in ("--set", s)), "--controller", "pd"]
     args += ["--trials", "2", "--seeds", "2", "--heldout", "1", "--out", str(tmp_path / "t")]
-    assert main([*args, "--no-progress"]) == 2  # was 0: "best of 2 trials", no word of it
+    assert main([*args, "--no-progress"]) == 3  # was 0: "best of 2 trials", no word of it
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert "tune: run 1 stopped by an error after t = 0.0490 s: plug-in p.py:" in err

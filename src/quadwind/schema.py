@@ -24,6 +24,14 @@ class ConfigError(ValueError):
     """A configuration value, key or file is invalid; the message names it."""
 
 
+class FlightStopped(ConfigError):
+    """A flight stopped early (a plug-in raised in it) where the work cannot go on without it.
+
+    The command line says it in one line and exits 3, as for a run that diverged: what was
+    done before it is kept (a tuning's study), so it is not an input refused before any flight.
+    """
+
+
 def read_text(path, where: str | None = None) -> str:
     """The UTF-8 text of a file; a file that is not UTF-8 (or not readable) is a ConfigError."""
     where = where or str(path)

@@ -13,7 +13,7 @@ import sys
 from typing import TYPE_CHECKING
 
 from . import serve
-from .errors import EXIT_INPUT, last_resort
+from .errors import EXIT_DIVERGED, EXIT_INPUT, last_resort
 from .exit import fast_exit
 
 if TYPE_CHECKING:
@@ -185,13 +185,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     import shlex
 
-    from ..schema import ConfigError
+    from ..schema import ConfigError, FlightStopped
 
     try:  # a Ctrl-C while the parser is built is an interruption too, not a traceback
         ap = build_parser()
         args = ap.parse_args(argv)
         command = shlex.join(["quadwind", *(sys.argv[1:] if argv is None else argv)])
         return int(args.func(args, command) or 0)
+    except FlightStopped as exc:
+        print(f"quadwind: {exc}", file=sys.stderr)
+        return EXIT_DIVERGED
     except ConfigError as exc:
         print(f"quadwind: error: {exc}", file=sys.stderr)
         return EXIT_INPUT

@@ -11,8 +11,7 @@ import sys
 from pathlib import Path
 
 from ..schema import ConfigError
-
-EXIT_DIVERGED = 3
+from .errors import EXIT_DIVERGED
 
 
 def load_config(args, flies: bool = True):

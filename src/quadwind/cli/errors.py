@@ -15,6 +15,7 @@ import select
 import sys
 
 EXIT_INPUT = 2
+EXIT_DIVERGED = 3  # a flight stopped early (diverged, or a plug-in raised): data kept
 EXIT_FAILED = 1
 EXIT_PIPE_CLOSED = 141  # 128 + SIGPIPE: what a shell reports for `ls | head`'s ls
 

@@ -39,6 +39,7 @@ from pathlib import Path
 from ..config import Config, ConfigError, dumps_toml, with_values
 from ..metrics import METRIC_COLUMNS, window_start
 from ..optional import require
+from ..schema import FlightStopped
 from .batch import simulate_batch
 
 HELDOUT_START = 1_000_000
@@ -210,7 +211,7 @@ def evaluate(cfg: Config, spec: TuneSpec, start: int, n: int, threads: int = 0):
     # divergence, every trial of a raising plug-in came out "best of N trials", exit 0
     for r in rows:
         if r["status"] == "error":
-            raise ConfigError(
+            raise FlightStopped(
                 f"tune: run {r['run']} stopped by an error after t = {r['diverged_at']:.4f} s: "
                 f"{r['reason']}"
             )
