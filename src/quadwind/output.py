@@ -54,7 +54,7 @@ def _schema(names, extra_meta, units, docs):
 RUN_COLUMNS = {
     "run": ("1", "index of the run in the batch"),
     "seed": ("1", "the run's seed, simulation.seed (its config with --seed S flies it alone)"),
-    "reason": ("", "why the run diverged or is invalid; empty when ok"),
+    "reason": ("", "why the run diverged, stopped by an error or is invalid; empty when ok"),
     "wall_time": ("s", "wall-clock time of the run"),
 }
 

@@ -215,10 +215,11 @@ def write_summary(study: Study, out, table) -> Path:
         f"run seeds are common to all grid points (base seed {study.seed}); "
         f"total compute {float(np.sum(cols['wall_time'])):.1f} s",
         "",
-        "**Success** = the run did not diverge (status `ok`: position error below "
+        "**Success** = the run finished (status `ok`: position error below "
         "`simulation.max_position_error` and body rate below `simulation.max_body_rate` "
-        f"throughout) and `{sm} < {study.tolerance:g}` m. Rates carry 95 % Wilson intervals; "
-        "medians of the error metrics are over the non-diverged runs, with 95 % "
+        "throughout, and no plug-in raised) and "
+        f"`{sm} < {study.tolerance:g}` m. Rates carry 95 % Wilson intervals; "
+        "medians of the error metrics are over the runs with status `ok`, with 95 % "
         "percentile-bootstrap intervals (2000 resamples).",
         "",
         f"## Where each controller keeps the path (success rate >= {study.summary['level']:g})",
@@ -227,7 +228,7 @@ def write_summary(study: Study, out, table) -> Path:
     L += _headline(study, stats) + [""]
     L += _curves(study, stats)
     L += ["## Per grid point", ""]
-    hdr = [*study.axes, "runs", "not diverged", "success rate [95% CI]"] + [
+    hdr = [*study.axes, "runs", "status ok", "success rate [95% CI]"] + [
         f"median {m} [95% CI]" for m in study.summary["metrics"]
     ]
     L += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
@@ -261,7 +262,8 @@ def _worst_section(study: Study, cols: dict) -> list[str]:
     by = study.summary["by"]
     groups = sorted(set(cols[by].tolist())) if by else [None]
     L = [
-        f"## Worst runs (diverged first, earliest divergence first; then largest `{wm}`)",
+        f"## Worst runs (not ok first: diverged or stopped by a plug-in's error, the earliest "
+        f"first; then largest `{wm}`)",
         "",
     ]
     status = np.asarray(cols["status"])
@@ -270,7 +272,7 @@ def _worst_section(study: Study, cols: dict) -> list[str]:
         div = np.asarray(cols["diverged_at"], float)[sel]
         val = np.asarray(cols[wm], float)[sel]
         bad = status[sel] != "ok"
-        # diverged first (earliest first), then descending metric (NaN last)
+        # not ok first (earliest first), then descending metric (NaN last)
         order = np.lexsort((-np.nan_to_num(val, nan=-np.inf), np.where(bad, div, np.inf), ~bad))
         if by:
             L += [f"### {by} = {g}", ""]
@@ -339,7 +341,7 @@ def draw_figures(study: Study, stats: list[dict], fig_dir: Path) -> list[Path]:
         axs[0].set_ylabel(f"success rate ({study.success_metric} < {study.tolerance:g})")
         axs[0].axhline(study.summary["level"], color="k", lw=0.6, ls=":")
         for ax, m in zip(axs[1:], metrics, strict=True):
-            ax.set_ylabel(f"median {m} (non-diverged)")
+            ax.set_ylabel(f"median {m} (status ok)")
             if m.startswith(("rms_pos", "max_pos", "final_pos")):
                 ax.set_yscale("log")
                 ax.axhline(study.tolerance, color="k", lw=0.6, ls=":")
