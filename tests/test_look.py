@@ -238,9 +238,19 @@ def test_animate_writes_a_gif_whose_frames_move(runs, tmp_path):
     assert main(["animate", str(a), "--out", str(tmp_path / "f.avi")]) == 2
 
 
-def test_animate_a_plugin_runs_folder_with_allow_plugins(runs, tmp_path, capsys):
+def test_animate_a_plugin_runs_folder_with_allow_plugins(runs, tmp_path, capsys, monkeypatch):
     # a plug-in run's config.toml names its files: the refusal offered --allow-plugins,
     # which animate did not accept ("unrecognized arguments"), so none could be animated
+    import quadwind.report.animate as drawing
+
+    drawn = []
+
+    def draw(cols, positions, path, title):  # the frames are test_animate_writes_a_gif's
+        drawn.append(len(positions))
+        path.write_bytes(b"GIF89a")
+        return path
+
+    monkeypatch.setattr(drawing, "animate", draw)
     _, a, _ = runs
     run = tmp_path / "plugin-run"
     shutil.copytree(a, run)
@@ -253,7 +263,7 @@ def test_animate_a_plugin_runs_folder_with_allow_plugins(runs, tmp_path, capsys)
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "allow them with --allow-plugins" in err and not gif.exists()
     assert main(["animate", str(run), "--out", str(gif), "--allow-plugins"]) == 0
-    assert gif.stat().st_size > 0
+    assert drawn == [4] and gif.read_bytes() == b"GIF89a"  # drawn with the config's 4 rotors
 
 
 def test_animate_refuses_a_run_that_logged_no_row_in_one_line(runs, tmp_path, capsys):
