@@ -289,3 +289,91 @@ def test_import_quadwind_loads_neither_numpy_nor_numba():
     code = "import sys, quadwind.cli; print('numpy' in sys.modules, 'numba' in sys.modules)"
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert p.stdout.split() == ["False", "False"], p.stderr
+
+
+def _request(argv, **over) -> dict:
+    return {
+        "argv": argv,
+        "env": dict(os.environ),
+        "streams": [{}, {}, {}],
+        "umask": 0o022,
+        "rlimits": {},
+        "nice": os.getpriority(os.PRIO_PROCESS, 0),
+        "ignored": [],
+        **over,
+    }
+
+
+class _Script:
+    """A script's end of a connection whose request the server's :func:`_answer` took."""
+
+    def __init__(self, request, fds):
+        from quadwind.cli import server
+
+        with tempfile.TemporaryDirectory() as d, socket.socket(socket.AF_UNIX) as lst:
+            lst.bind(f"{d}/s")
+            lst.listen(1)
+            self.sock = socket.socket(socket.AF_UNIX)
+            self.sock.connect(f"{d}/s")
+            conn, _ = lst.accept()
+            srv.send(self.sock, request, fds)
+            me = os.getpid()
+            try:
+                self.pid, _ = server._answer(conn, lst)
+            finally:
+                if os.getpid() != me:  # a child gone back to the caller's code: pytest's
+                    os._exit(7)
+            conn.close()
+        self.reply = srv.lines(self.sock)
+
+    def status(self) -> int:
+        self.sock.close()
+        _, status = os.waitpid(self.pid, 0)
+        return os.WEXITSTATUS(status) if os.WIFEXITED(status) else -os.WTERMSIG(status)
+
+
+def test_a_ctrl_c_relayed_before_go_interrupts_the_command(tmp_path):
+    # the script passes a Ctrl-C on as soon as it has the child's pid, before its "go"
+    # reaches the child: that was "internal error in the served command: KeyboardInterrupt()"
+    # (the child waited for "go" outside main()'s handler), and the script died of SIGINT
+    err = tmp_path / "err"
+    fds = [
+        os.open(os.devnull, os.O_RDONLY),
+        os.open(os.devnull, os.O_WRONLY),
+        os.open(err, os.O_WRONLY | os.O_CREAT, 0o600),
+        os.open(tmp_path, os.O_RDONLY),
+    ]
+    script = _Script(_request(["models"]), fds)
+    for fd in fds:
+        os.close(fd)
+    assert next(script.reply) == f"pid {script.pid}"  # the child has adopted the process
+    os.killpg(script.pid, signal.SIGINT)
+    time.sleep(0.2)  # the child is waiting for "go": a signal it took now would end it
+    try:
+        script.sock.sendall(b"go\n")
+    except OSError:
+        pass
+    rest = list(script.reply)
+    assert err.read_text() == "quadwind: interrupted\n"
+    assert rest == ["exit 130"] and script.status() == 130
+
+
+def test_a_signal_just_after_the_fork_does_not_run_the_server_in_the_child(monkeypatch):
+    # a Ctrl-C (in the server's terminal) or SIGTERM that reaches a child before it has
+    # reset the server's handlers raised KeyboardInterrupt there: the child went back to the
+    # server's loop, whose `finally` removed the server's socket
+    from quadwind.cli import server
+
+    r, w = os.pipe()
+
+    def child(conn, fds, request):
+        os.kill(os.getpid(), signal.SIGINT)  # as if it came between the fork and here
+        os.write(w, b"held")
+        os._exit(0)
+
+    monkeypatch.setattr(server, "_child", child)
+    script = _Script(_request(["models"]), [0, 1, 2, 0])
+    os.close(w)
+    assert script.status() == 0 and os.read(r, 16) == b"held"
+    os.close(r)
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) & set(srv.RELAYED) == set()

@@ -139,6 +139,10 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
         from . import main
 
         try:
+            # the relayed signals, held since the fork (_answer), reach the command only
+            # where main()'s or this handler is ready for them: one relayed before "go" or
+            # while the child got ready is the command's interruption, not an internal error
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, RELAYED)
             code = main(request["argv"])
         except SystemExit as exc:  # argparse's --help and its usage errors
             code = exc.code
@@ -154,6 +158,7 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
             run_exit_handlers()
         except KeyboardInterrupt:  # a second Ctrl-C after the command: its status stands
             pass
+        signal.pthread_sigmask(signal.SIG_BLOCK, RELAYED)  # so does a signal while it reports
         done.set()
         conn.sendall(f"exit {code}\n".encode())
     except BaseException as exc:  # noqa: BLE001 - the child must end here, whatever happened
@@ -278,6 +283,7 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
 def _answer(conn: socket.socket, srv: socket.socket) -> tuple:
     """One connection: ``("stop", "")``, ``(child's pid, command line)`` or ``(0, "")``."""
     fds: list[int] = []
+    pid = -1
     try:
         if not same_user(conn):
             return 0, ""
@@ -287,10 +293,21 @@ def _answer(conn: socket.socket, srv: socket.socket) -> tuple:
             return "stop", ""
         if len(fds) != N_FDS or not _valid(request):
             return 0, ""
-        pid = os.fork()
-        if pid == 0:
-            srv.close()
-            _child(conn, fds, request)
+        # the child holds Ctrl-C, SIGTERM and SIGHUP until its command can take them
+        # (_child): one that came before it had reset the server's handlers made it run the
+        # server's own loop and finally (which removes the socket), or an "internal error"
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, RELAYED)
+        try:
+            pid = os.fork()
+            if pid == 0:
+                try:
+                    srv.close()
+                    _child(conn, fds, request)
+                finally:
+                    os._exit(1)  # the child never goes back to the server's code
+        finally:
+            if pid != 0:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
         return pid, " ".join(request["argv"])
     except (OSError, ValueError):  # a client that went away or sent garbage: the next one
         return 0, ""
