@@ -164,6 +164,13 @@ def test_ctrl_c_reaches_the_served_command(server, tmp_path, reaper):
     assert not Path(f"/proc/{child}").exists()
 
 
+def test_a_command_with_stdout_closed_ends_without_a_traceback(server, tmp_path):
+    # its exit flushed sys.stdout, which Python sets to None for a closed descriptor
+    for env in (server.env, dict(server.env, QUADWIND_SERVER="off")):
+        p = quadwind("scenario", "list", env=env, cwd=tmp_path, preexec_fn=lambda: os.close(1))
+        assert p.returncode == 0 and p.stderr == "", p.stderr
+
+
 def test_an_edit_of_any_package_file_changes_the_socket(monkeypatch, tmp_path):
     pkg = tmp_path / "pkg"
     (pkg / "scenarios").mkdir(parents=True)

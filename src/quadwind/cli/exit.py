@@ -39,6 +39,8 @@ def run_exit_handlers() -> None:
     """What the interpreter's exit does with an effect outside the process."""
     atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
+        if stream is None:  # started closed (quadwind ... >&-): Python made no stream
+            continue
         try:
             stream.flush()
         except (OSError, ValueError):  # a closed pipe (quadwind ... | head): nothing to flush to
