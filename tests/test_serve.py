@@ -164,6 +164,14 @@ def test_ctrl_c_reaches_the_served_command(server, tmp_path, reaper):
     assert not Path(f"/proc/{child}").exists()
 
 
+@pytest.mark.parametrize("fd", [0, 1, 2])
+def test_a_closed_standard_stream_runs_the_command_without_the_server(server, tmp_path, fd):
+    # the closed stream's number went to the connection, which the child took for it
+    before = len(server.served())
+    p = quadwind("scenario", "list", env=server.env, cwd=tmp_path, preexec_fn=lambda: os.close(fd))
+    assert len(server.served()) == before, p.stderr
+
+
 def test_a_command_with_stdout_closed_ends_without_a_traceback(server, tmp_path):
     # its exit flushed sys.stdout, which Python sets to None for a closed descriptor
     for env in (server.env, dict(server.env, QUADWIND_SERVER="off")):

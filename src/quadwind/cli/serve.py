@@ -22,7 +22,8 @@ When a command is *not* handed over, the script runs it itself, as without a ser
   and thread-count (``OMP_*``, ``OPENBLAS_*``, ``MKL_*``) variables, which numba and the
   BLAS read once when they are imported.  Editing a file of the package therefore sends the
   next command past the old server, which notices within seconds and stops;
-- a terminal stream is set to stop background writers (``stty tostop``);
+- a terminal stream is set to stop background writers (``stty tostop``), or a standard
+  stream is closed;
 - ``QUADWIND_SERVER=off`` is set, or the command is ``serve`` itself.
 
 A served command does not read the terminal: when the script's standard input is one, the
@@ -242,6 +243,24 @@ def _any_socket() -> bool:
         return False
 
 
+def _std_open() -> bool:
+    """Whether the script started with its standard streams open (``quadwind ... >&-``).
+
+    A closed one has no stream (Python's is None, and the command's output goes nowhere);
+    its number is the next descriptor opened, the connection to the server, which the
+    child would have taken for that stream: its output written into the connection, and
+    its own copy of the script's end, which hid a killed script from its watch.
+    """
+    if None in (sys.stdin, sys.stdout, sys.stderr):
+        return False
+    try:
+        for fd in (0, 1, 2):
+            os.fstat(fd)
+    except OSError:
+        return False
+    return True
+
+
 def _stops_background_writers() -> bool:
     """Whether a terminal among stdout and stderr stops writers outside its foreground."""
     import termios
@@ -268,7 +287,7 @@ def forward(argv: list[str]) -> int | None:
     """
     if os.environ.get("QUADWIND_SERVER") == "off" or (argv and argv[0] == "serve"):
         return None
-    if not POSIX or not _any_socket() or _stops_background_writers():
+    if not POSIX or not _any_socket() or _stops_background_writers() or not _std_open():
         return None
     try:
         s = connect(socket_path())
