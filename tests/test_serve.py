@@ -209,6 +209,23 @@ def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(
         time.sleep(0.2)
 
 
+def test_a_script_killed_while_stopped_ends_its_command(server, tmp_path, reaper):
+    # Ctrl-Z stops the command with its script; `kill -9 %1` then left the command stopped
+    # for good, with the watch that would have ended it
+    p, child = _long_batch(server, tmp_path, reaper)
+    p.send_signal(signal.SIGTSTP)
+    deadline = time.monotonic() + 30
+    while not (_state(p.pid) == "T" and _state(child) == "T"):
+        assert time.monotonic() < deadline, (_state(p.pid), _state(child))
+        time.sleep(0.05)
+    p.kill()
+    p.wait()
+    deadline = time.monotonic() + 30
+    while _state(child) not in ("Z", "gone"):
+        assert time.monotonic() < deadline, f"the command outlived its script: {_state(child)}"
+        time.sleep(0.2)
+
+
 def test_a_command_killed_by_a_signal_kills_its_script_the_same_way(server, tmp_path, reaper):
     p, child = _long_batch(server, tmp_path, reaper)
     os.kill(child, signal.SIGKILL)  # the OOM killer, say

@@ -241,6 +241,7 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
     try:
         while True:
             _reap(children)
+            _wake(children)
             if time.monotonic() - last > idle_minutes * 60:
                 reason = f"idle for {idle_minutes:g} min"
                 break
@@ -314,6 +315,28 @@ def _answer(conn: socket.socket, srv: socket.socket) -> tuple:
     finally:
         for fd in fds:
             os.close(fd)
+
+
+def _wake(children: dict) -> None:
+    """Continue the command of a script that is gone, so that its watch can end it.
+
+    A command stopped with its script (Ctrl-Z) and the script then killed (``kill -9 %1``)
+    stayed stopped for good, and with it the watch that would have ended it (and a
+    ``quadwind serve --stop``, which waits for it).
+    """
+    import select
+
+    poll = select.poll()
+    pids = {}
+    for pid, conn in children.items():
+        poll.register(conn, select.POLLRDHUP if hasattr(select, "POLLRDHUP") else 0)
+        pids[conn.fileno()] = pid
+    for fd, events in poll.poll(0):
+        if events & (select.POLLHUP | getattr(select, "POLLRDHUP", 0)):
+            try:
+                os.killpg(pids[fd], signal.SIGCONT)
+            except OSError:
+                pass
 
 
 def _reap(children: dict, wait: bool = False) -> None:
