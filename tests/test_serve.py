@@ -339,7 +339,7 @@ def _request(argv, **over) -> dict:
 class _Script:
     """A script's end of a connection whose request the server's :func:`_answer` took."""
 
-    def __init__(self, request, fds):
+    def __init__(self, request, fds, hang_up=False):
         from quadwind.cli import server
 
         with tempfile.TemporaryDirectory() as d, socket.socket(socket.AF_UNIX) as lst:
@@ -349,6 +349,8 @@ class _Script:
             self.sock.connect(f"{d}/s")
             conn, _ = lst.accept()
             srv.send(self.sock, request, fds)
+            if hang_up:  # before the child's pid reply, as a script interrupted then does
+                self.sock.close()
             me = os.getpid()
             try:
                 self.pid, _ = server._answer(conn, lst)
@@ -359,7 +361,7 @@ class _Script:
         self.reply = srv.lines(self.sock)
 
     def status(self) -> int:
-        self.sock.close()
+        self.sock.close()  # (again, if it hung up)
         _, status = os.waitpid(self.pid, 0)
         return os.WEXITSTATUS(status) if os.WIFEXITED(status) else -os.WTERMSIG(status)
 
@@ -388,6 +390,17 @@ def test_a_ctrl_c_relayed_before_go_interrupts_the_command(tmp_path):
     rest = list(script.reply)
     assert err.read_text() == "quadwind: interrupted\n"
     assert rest == ["exit 130"] and script.status() == 130
+
+
+def test_a_script_gone_before_the_pid_reply_leaves_the_child_silent(tmp_path):
+    # a Ctrl-C before the script has the pid ends it with "quadwind: interrupted" and 130;
+    # the child then also wrote "internal error in the served command: BrokenPipeError"
+    err = tmp_path / "err"
+    fds = [0, 1, os.open(err, os.O_WRONLY | os.O_CREAT, 0o600), os.open(tmp_path, os.O_RDONLY)]
+    script = _Script(_request(["models"]), fds, hang_up=True)
+    for fd in fds[2:]:
+        os.close(fd)
+    assert script.status() == 1 and err.read_text() == ""
 
 
 def test_a_signal_just_after_the_fork_does_not_run_the_server_in_the_child(monkeypatch):

@@ -132,8 +132,12 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
     try:
         conn.sendall(f"pid {os.getpid()}\n".encode())
         conn.settimeout(10.0)
-        if next(lines(conn), None) != "go":
-            os._exit(1)  # the script went away: run nothing
+        go = next(lines(conn), None)
+    except OSError:  # the script went away (a Ctrl-C before it had the pid): it has said so
+        go = None
+    if go != "go":
+        os._exit(1)  # run nothing
+    try:
         done = threading.Event()
         threading.Thread(target=_watch, args=(conn, done), daemon=True).start()
         from . import main
@@ -160,7 +164,10 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
             pass
         signal.pthread_sigmask(signal.SIG_BLOCK, RELAYED)  # so does a signal while it reports
         done.set()
-        conn.sendall(f"exit {code}\n".encode())
+        try:
+            conn.sendall(f"exit {code}\n".encode())
+        except OSError:  # the script is gone (killed): nobody to tell, nothing went wrong
+            pass
     except BaseException as exc:  # noqa: BLE001 - the child must end here, whatever happened
         try:
             print(f"quadwind: internal error in the served command: {exc!r}", file=sys.stderr)
