@@ -339,7 +339,7 @@ def _request(argv, **over) -> dict:
 class _Script:
     """A script's end of a connection whose request the server's :func:`_answer` took."""
 
-    def __init__(self, request, fds, hang_up=False):
+    def __init__(self, request, fds, hang_up=False, others=()):
         from quadwind.cli import server
 
         with tempfile.TemporaryDirectory() as d, socket.socket(socket.AF_UNIX) as lst:
@@ -353,7 +353,7 @@ class _Script:
                 self.sock.close()
             me = os.getpid()
             try:
-                self.pid, _ = server._answer(conn, lst)
+                self.pid, _ = server._answer(conn, lst, others)
             finally:
                 if os.getpid() != me:  # a child gone back to the caller's code: pytest's
                     os._exit(7)
@@ -422,3 +422,33 @@ def test_a_signal_just_after_the_fork_does_not_run_the_server_in_the_child(monke
     assert script.status() == 0 and os.read(r, 16) == b"held"
     os.close(r)
     assert signal.pthread_sigmask(signal.SIG_BLOCK, []) & set(srv.RELAYED) == set()
+
+
+def test_a_child_holds_no_connection_of_another_command(monkeypatch):
+    # a child that held the connection of a command forked before it kept that command's
+    # script, when its child ended without a status line, waiting until this one ended
+    from quadwind.cli import server
+
+    r, w = os.pipe()
+    running, its_script = socket.socketpair()  # the server's end of a running command's
+
+    def child(conn, fds, request):
+        os.write(w, b"held" if _is_open(running.fileno()) else b"closed")
+        os._exit(0)
+
+    monkeypatch.setattr(server, "_child", child)
+    script = _Script(_request(["models"]), [0, 1, 2, 0], others=[running])
+    os.close(w)
+    assert script.status() == 0 and os.read(r, 16) == b"closed"
+    os.close(r)
+    assert _is_open(running.fileno())  # the server's own stays open
+    running.close()
+    its_script.close()
+
+
+def _is_open(fd: int) -> bool:
+    try:
+        os.fstat(fd)
+    except OSError:
+        return False
+    return True

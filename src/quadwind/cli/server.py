@@ -265,7 +265,7 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
             except TimeoutError:
                 continue
             last = time.monotonic()
-            pid, argv = _answer(conn, srv)
+            pid, argv = _answer(conn, srv, list(children.values()))
             if isinstance(pid, int) and pid > 0:
                 children[pid] = conn  # kept, to report how the child ended (_reap)
                 served += 1
@@ -288,8 +288,13 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
     return 0
 
 
-def _answer(conn: socket.socket, srv: socket.socket) -> tuple:
-    """One connection: ``("stop", "")``, ``(child's pid, command line)`` or ``(0, "")``."""
+def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
+    """One connection: ``("stop", "")``, ``(child's pid, command line)`` or ``(0, "")``.
+
+    ``others``: the connections of the children still running, which the new child closes:
+    a copy there kept a script whose child ended without a status line (its adoption
+    refused) waiting for the end of connection until that other command ended.
+    """
     fds: list[int] = []
     pid = -1
     try:
@@ -310,6 +315,8 @@ def _answer(conn: socket.socket, srv: socket.socket) -> tuple:
             if pid == 0:
                 try:
                     srv.close()
+                    for other in others:
+                        other.close()
                     _child(conn, fds, request)
                 finally:
                     os._exit(1)  # the child never goes back to the server's code
