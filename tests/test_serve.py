@@ -339,7 +339,7 @@ def _request(argv, **over) -> dict:
 class _Script:
     """A script's end of a connection whose request the server's :func:`_answer` took."""
 
-    def __init__(self, request, fds, hang_up=False, others=()):
+    def __init__(self, request, fds, hang_up=False, others=(), keep=False):
         from quadwind.cli import server
 
         with tempfile.TemporaryDirectory() as d, socket.socket(socket.AF_UNIX) as lst:
@@ -357,7 +357,10 @@ class _Script:
             finally:
                 if os.getpid() != me:  # a child gone back to the caller's code: pytest's
                     os._exit(7)
-            conn.close()
+            if keep:  # as the server does, until it has reaped the child
+                self.conn = conn
+            else:
+                conn.close()
         self.reply = srv.lines(self.sock)
 
     def status(self) -> int:
@@ -452,3 +455,19 @@ def _is_open(fd: int) -> bool:
     except OSError:
         return False
     return True
+
+
+def test_a_refused_adoption_sends_the_script_on_at_once(monkeypatch):
+    # the script waited for the end of its connection, which the server closes when it
+    # reaps the child (up to a second later), before it ran the command itself
+    from quadwind.cli import server
+
+    def refuse(fds, request):
+        raise ValueError("not allowed to raise the maximum limit")
+
+    monkeypatch.setattr(server, "_adopt", refuse)
+    script = _Script(_request(["models"]), [0, 1, 2, 0], keep=True)
+    script.sock.settimeout(30)
+    assert next(script.reply, "") == "refused"
+    assert script.status() == 1
+    script.conn.close()

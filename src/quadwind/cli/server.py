@@ -128,6 +128,10 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
     try:
         _adopt(fds, request)
     except BaseException:  # noqa: BLE001 - this copy cannot be the script's: it runs it itself
+        try:  # at once: not once the server has reaped this child and closed its connection
+            conn.sendall(b"refused\n")
+        except BaseException:  # noqa: BLE001, S110
+            pass
         os._exit(1)
     try:
         conn.sendall(f"pid {os.getpid()}\n".encode())
