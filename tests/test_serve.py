@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -471,3 +472,30 @@ def test_a_refused_adoption_sends_the_script_on_at_once(monkeypatch):
     assert next(script.reply, "") == "refused"
     assert script.status() == 1
     script.conn.close()
+
+
+def test_a_reset_connection_is_a_missing_status_not_a_traceback(capsys):
+    # a child that gave up waiting for "go" (10 s: a script stopped with Ctrl-Z just then)
+    # ends with "go" unread, which resets the script's connection: an OSError out of the
+    # script's loop over the replies, a traceback
+    import select
+
+    ours, server_end = socket.socketpair()
+    saved = {sig: signal.getsignal(sig) for sig in (*srv.RELAYED, signal.SIGTSTP)}
+
+    def child():
+        server_end.recv(1 << 16)
+        server_end.sendall(f"pid {2**22 + 1}\n".encode())  # above any pid: relays reach none
+        select.select([server_end], [], [], 30)  # the "go": left unread
+        server_end.close()
+
+    t = threading.Thread(target=child)
+    t.start()
+    try:
+        with ours:
+            code = srv._talk(ours, _request(["models"]), [])
+    finally:
+        t.join()
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+    assert code == 1 and "ended without an exit status" in capsys.readouterr().err

@@ -359,17 +359,21 @@ def _talk(s: socket.socket, request: dict, fds: list[int]) -> int | None:
     except KeyboardInterrupt:  # before "go": the child ends without running anything
         print("quadwind: interrupted", file=sys.stderr)
         return 130
-    for line in reply:
-        if line.startswith("exit "):
-            return int(line[5:])
-        if line.startswith("signal "):  # the command's process was killed: so is this one
-            sig = int(line[7:])
-            try:
-                signal.signal(sig, signal.SIG_DFL)
-            except (OSError, ValueError):  # SIGKILL, SIGSTOP: no handler to reset
-                pass
-            os.kill(os.getpid(), sig)
-            return 128 + sig  # a signal that does not end a process (SIGCHLD...): say so
+    try:
+        for line in reply:
+            if line.startswith("exit "):
+                return int(line[5:])
+            if line.startswith("signal "):  # the command's process was killed: so is this one
+                sig = int(line[7:])
+                try:
+                    signal.signal(sig, signal.SIG_DFL)
+                except (OSError, ValueError):  # SIGKILL, SIGSTOP: no handler to reset
+                    pass
+                os.kill(os.getpid(), sig)
+                return 128 + sig  # a signal that does not end a process (SIGCHLD...): say so
+    except OSError:  # reset: the child ended with "go" unread (it waited more than 10 s)
+        pass
+
     if relayed:  # the child died of the signal it was passed on: so does the script
         signal.signal(relayed[-1], signal.SIG_DFL)
         os.kill(os.getpid(), relayed[-1])
