@@ -317,6 +317,22 @@ def test_stop_and_a_second_server(tmp_path):
         s.close()
 
 
+def test_a_server_whose_socket_is_taken_stops():
+    # two servers started at once both bind: the later one's socket replaces the earlier
+    # one's, which then served nobody (and no --stop could reach it) until idle for an hour
+    s = Server()
+    try:
+        (path,) = Path(s.env["QUADWIND_SERVE_DIR"]).glob("*.sock")
+        path.unlink()
+        with socket.socket(socket.AF_UNIX) as other:
+            other.bind(str(path))  # the other server's
+            assert s.proc.wait(timeout=60) == 0
+            assert "its socket was removed or taken" in s.log.read_text()
+            assert path.exists()  # the other's is left alone
+    finally:
+        s.close()
+
+
 def test_import_quadwind_loads_neither_numpy_nor_numba():
     # what lets the script reach a server in milliseconds
     code = "import sys, quadwind.cli; print('numpy' in sys.modules, 'numba' in sys.modules)"

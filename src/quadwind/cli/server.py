@@ -264,6 +264,9 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
                         break
                 except OSError:
                     pass
+                if not _still_at(path, inode):  # nobody can reach it: it would idle for an hour
+                    reason = "its socket was removed or taken by another server"
+                    break
             try:
                 conn, _ = srv.accept()
             except TimeoutError:
@@ -290,6 +293,15 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
         _reap(children, wait=True)
     print(f"quadwind serve: {reason}; {served} commands served", file=out, flush=True)
     return 0
+
+
+def _still_at(path, inode: int) -> bool:
+    """Whether the socket at ``path`` is still the server's (two started at once: the later
+    one's replaces it; a cleaner of /tmp may remove it)."""
+    try:
+        return path.stat().st_ino == inode
+    except OSError:
+        return False
 
 
 def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
