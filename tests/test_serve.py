@@ -412,6 +412,29 @@ def test_a_ctrl_c_relayed_before_go_interrupts_the_command(tmp_path):
     assert rest == ["exit 130"] and script.status() == 130
 
 
+def test_a_ctrl_c_for_the_server_just_after_the_fork_is_not_the_commands(tmp_path, monkeypatch):
+    # a child holds the relayed signals from the fork on; one that reached it before it had
+    # left the server's process group came from the server's terminal, and interrupted the
+    # command once it started
+    real = os.setpgid
+
+    def setpgid(pid, pgid):
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C in the server's terminal, just then
+        real(pid, pgid)
+
+    monkeypatch.setattr(os, "setpgid", setpgid)
+    err = tmp_path / "err"
+    fds = [0, 1, os.open(err, os.O_WRONLY | os.O_CREAT, 0o600), os.open(tmp_path, os.O_RDONLY)]
+    script = _Script(_request(["models"]), fds)
+    monkeypatch.undo()
+    for fd in fds[2:]:
+        os.close(fd)
+    assert next(script.reply) == f"pid {script.pid}"
+    script.sock.sendall(b"go\n")
+    assert list(script.reply) == ["exit 0"], err.read_text()
+    assert script.status() == 0 and err.read_text() == ""
+
+
 def test_a_script_gone_before_the_pid_reply_leaves_the_child_silent(tmp_path):
     # a Ctrl-C before the script has the pid ends it with "quadwind: interrupted" and 130;
     # the child then also wrote "internal error in the served command: BrokenPipeError"

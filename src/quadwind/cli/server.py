@@ -65,6 +65,8 @@ def _adopt(fds: list[int], request: dict) -> None:
     import resource
 
     os.setpgid(0, 0)  # a Ctrl-C in the server's terminal is not meant for the command
+    for sig in RELAYED:  # nor one held since the fork (the script cannot know this pid yet)
+        signal.signal(sig, signal.SIG_IGN)  # which discards it
     for target, fd in enumerate(fds[:3]):
         os.dup2(fd, target)
     os.fchdir(fds[3])
