@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -164,6 +165,21 @@ def test_ctrl_c_reaches_the_served_command(server, tmp_path, reaper):
     assert not Path(f"/proc/{child}").exists()
 
 
+@pytest.mark.parametrize("fd", [0, 1, 2])
+def test_a_closed_standard_stream_runs_the_command_without_the_server(server, tmp_path, fd):
+    # the closed stream's number went to the connection, which the child took for it
+    before = len(server.served())
+    p = quadwind("scenario", "list", env=server.env, cwd=tmp_path, preexec_fn=lambda: os.close(fd))
+    assert len(server.served()) == before, p.stderr
+
+
+def test_a_command_with_stdout_closed_ends_without_a_traceback(server, tmp_path):
+    # its exit flushed sys.stdout, which Python sets to None for a closed descriptor
+    for env in (server.env, dict(server.env, QUADWIND_SERVER="off")):
+        p = quadwind("scenario", "list", env=env, cwd=tmp_path, preexec_fn=lambda: os.close(1))
+        assert p.returncode == 0 and p.stderr == "", p.stderr
+
+
 def test_an_edit_of_any_package_file_changes_the_socket(monkeypatch, tmp_path):
     pkg = tmp_path / "pkg"
     (pkg / "scenarios").mkdir(parents=True)
@@ -191,6 +207,23 @@ def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(
     deadline = time.monotonic() + 30
     while Path(f"/proc/{child}").exists() and _state(child) != "Z":
         assert time.monotonic() < deadline, "the command outlived its script"
+        time.sleep(0.2)
+
+
+def test_a_script_killed_while_stopped_ends_its_command(server, tmp_path, reaper):
+    # Ctrl-Z stops the command with its script; `kill -9 %1` then left the command stopped
+    # for good, with the watch that would have ended it
+    p, child = _long_batch(server, tmp_path, reaper)
+    p.send_signal(signal.SIGTSTP)
+    deadline = time.monotonic() + 30
+    while not (_state(p.pid) == "T" and _state(child) == "T"):
+        assert time.monotonic() < deadline, (_state(p.pid), _state(child))
+        time.sleep(0.05)
+    p.kill()
+    p.wait()
+    deadline = time.monotonic() + 30
+    while _state(child) not in ("Z", "gone"):
+        assert time.monotonic() < deadline, f"the command outlived its script: {_state(child)}"
         time.sleep(0.2)
 
 
@@ -284,8 +317,224 @@ def test_stop_and_a_second_server(tmp_path):
         s.close()
 
 
+def test_a_server_whose_socket_is_taken_stops():
+    # two servers started at once both bind: the later one's socket replaces the earlier
+    # one's, which then served nobody (and no --stop could reach it) until idle for an hour
+    s = Server()
+    try:
+        (path,) = Path(s.env["QUADWIND_SERVE_DIR"]).glob("*.sock")
+        path.unlink()
+        with socket.socket(socket.AF_UNIX) as other:
+            other.bind(str(path))  # the other server's
+            assert s.proc.wait(timeout=60) == 0
+            assert "its socket was removed or taken" in s.log.read_text()
+            assert path.exists()  # the other's is left alone
+    finally:
+        s.close()
+
+
 def test_import_quadwind_loads_neither_numpy_nor_numba():
     # what lets the script reach a server in milliseconds
     code = "import sys, quadwind.cli; print('numpy' in sys.modules, 'numba' in sys.modules)"
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert p.stdout.split() == ["False", "False"], p.stderr
+
+
+def _request(argv, **over) -> dict:
+    return {
+        "argv": argv,
+        "env": dict(os.environ),
+        "streams": [{}, {}, {}],
+        "umask": 0o022,
+        "rlimits": {},
+        "nice": os.getpriority(os.PRIO_PROCESS, 0),
+        "ignored": [],
+        **over,
+    }
+
+
+class _Script:
+    """A script's end of a connection whose request the server's :func:`_answer` took."""
+
+    def __init__(self, request, fds, hang_up=False, others=(), keep=False):
+        from quadwind.cli import server
+
+        with tempfile.TemporaryDirectory() as d, socket.socket(socket.AF_UNIX) as lst:
+            lst.bind(f"{d}/s")
+            lst.listen(1)
+            self.sock = socket.socket(socket.AF_UNIX)
+            self.sock.connect(f"{d}/s")
+            conn, _ = lst.accept()
+            srv.send(self.sock, request, fds)
+            if hang_up:  # before the child's pid reply, as a script interrupted then does
+                self.sock.close()
+            me = os.getpid()
+            try:
+                self.pid, _ = server._answer(conn, lst, others)
+            finally:
+                if os.getpid() != me:  # a child gone back to the caller's code: pytest's
+                    os._exit(7)
+            if keep:  # as the server does, until it has reaped the child
+                self.conn = conn
+            else:
+                conn.close()
+        self.reply = srv.lines(self.sock)
+
+    def status(self) -> int:
+        self.sock.close()  # (again, if it hung up)
+        _, status = os.waitpid(self.pid, 0)
+        return os.WEXITSTATUS(status) if os.WIFEXITED(status) else -os.WTERMSIG(status)
+
+
+def test_a_ctrl_c_relayed_before_go_interrupts_the_command(tmp_path):
+    # the script passes a Ctrl-C on as soon as it has the child's pid, before its "go"
+    # reaches the child: that was "internal error in the served command: KeyboardInterrupt()"
+    # (the child waited for "go" outside main()'s handler), and the script died of SIGINT
+    err = tmp_path / "err"
+    fds = [
+        os.open(os.devnull, os.O_RDONLY),
+        os.open(os.devnull, os.O_WRONLY),
+        os.open(err, os.O_WRONLY | os.O_CREAT, 0o600),
+        os.open(tmp_path, os.O_RDONLY),
+    ]
+    script = _Script(_request(["models"]), fds)
+    for fd in fds:
+        os.close(fd)
+    assert next(script.reply) == f"pid {script.pid}"  # the child has adopted the process
+    os.killpg(script.pid, signal.SIGINT)
+    time.sleep(0.2)  # the child is waiting for "go": a signal it took now would end it
+    try:
+        script.sock.sendall(b"go\n")
+    except OSError:
+        pass
+    rest = list(script.reply)
+    assert err.read_text() == "quadwind: interrupted\n"
+    assert rest == ["exit 130"] and script.status() == 130
+
+
+def test_a_ctrl_c_for_the_server_just_after_the_fork_is_not_the_commands(tmp_path, monkeypatch):
+    # a child holds the relayed signals from the fork on; one that reached it before it had
+    # left the server's process group came from the server's terminal, and interrupted the
+    # command once it started
+    real = os.setpgid
+
+    def setpgid(pid, pgid):
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C in the server's terminal, just then
+        real(pid, pgid)
+
+    monkeypatch.setattr(os, "setpgid", setpgid)
+    err = tmp_path / "err"
+    fds = [0, 1, os.open(err, os.O_WRONLY | os.O_CREAT, 0o600), os.open(tmp_path, os.O_RDONLY)]
+    script = _Script(_request(["models"]), fds)
+    monkeypatch.undo()
+    for fd in fds[2:]:
+        os.close(fd)
+    assert next(script.reply) == f"pid {script.pid}"
+    script.sock.sendall(b"go\n")
+    assert list(script.reply) == ["exit 0"], err.read_text()
+    assert script.status() == 0 and err.read_text() == ""
+
+
+def test_a_script_gone_before_the_pid_reply_leaves_the_child_silent(tmp_path):
+    # a Ctrl-C before the script has the pid ends it with "quadwind: interrupted" and 130;
+    # the child then also wrote "internal error in the served command: BrokenPipeError"
+    err = tmp_path / "err"
+    fds = [0, 1, os.open(err, os.O_WRONLY | os.O_CREAT, 0o600), os.open(tmp_path, os.O_RDONLY)]
+    script = _Script(_request(["models"]), fds, hang_up=True)
+    for fd in fds[2:]:
+        os.close(fd)
+    assert script.status() == 1 and err.read_text() == ""
+
+
+def test_a_signal_just_after_the_fork_does_not_run_the_server_in_the_child(monkeypatch):
+    # a Ctrl-C (in the server's terminal) or SIGTERM that reaches a child before it has
+    # reset the server's handlers raised KeyboardInterrupt there: the child went back to the
+    # server's loop, whose `finally` removed the server's socket
+    from quadwind.cli import server
+
+    r, w = os.pipe()
+
+    def child(conn, fds, request):
+        os.kill(os.getpid(), signal.SIGINT)  # as if it came between the fork and here
+        os.write(w, b"held")
+        os._exit(0)
+
+    monkeypatch.setattr(server, "_child", child)
+    script = _Script(_request(["models"]), [0, 1, 2, 0])
+    os.close(w)
+    assert script.status() == 0 and os.read(r, 16) == b"held"
+    os.close(r)
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) & set(srv.RELAYED) == set()
+
+
+def test_a_child_holds_no_connection_of_another_command(monkeypatch):
+    # a child that held the connection of a command forked before it kept that command's
+    # script, when its child ended without a status line, waiting until this one ended
+    from quadwind.cli import server
+
+    r, w = os.pipe()
+    running, its_script = socket.socketpair()  # the server's end of a running command's
+
+    def child(conn, fds, request):
+        os.write(w, b"held" if _is_open(running.fileno()) else b"closed")
+        os._exit(0)
+
+    monkeypatch.setattr(server, "_child", child)
+    script = _Script(_request(["models"]), [0, 1, 2, 0], others=[running])
+    os.close(w)
+    assert script.status() == 0 and os.read(r, 16) == b"closed"
+    os.close(r)
+    assert _is_open(running.fileno())  # the server's own stays open
+    running.close()
+    its_script.close()
+
+
+def _is_open(fd: int) -> bool:
+    try:
+        os.fstat(fd)
+    except OSError:
+        return False
+    return True
+
+
+def test_a_refused_adoption_sends_the_script_on_at_once(monkeypatch):
+    # the script waited for the end of its connection, which the server closes when it
+    # reaps the child (up to a second later), before it ran the command itself
+    from quadwind.cli import server
+
+    def refuse(fds, request):
+        raise ValueError("not allowed to raise the maximum limit")
+
+    monkeypatch.setattr(server, "_adopt", refuse)
+    script = _Script(_request(["models"]), [0, 1, 2, 0], keep=True)
+    script.sock.settimeout(30)
+    assert next(script.reply, "") == "refused"
+    assert script.status() == 1
+    script.conn.close()
+
+
+def test_a_reset_connection_is_a_missing_status_not_a_traceback(capsys):
+    # a child that gave up waiting for "go" (10 s: a script stopped with Ctrl-Z just then)
+    # ends with "go" unread, which resets the script's connection: an OSError out of the
+    # script's loop over the replies, a traceback
+    import select
+
+    ours, server_end = socket.socketpair()
+    saved = {sig: signal.getsignal(sig) for sig in (*srv.RELAYED, signal.SIGTSTP)}
+
+    def child():
+        server_end.recv(1 << 16)
+        server_end.sendall(f"pid {2**22 + 1}\n".encode())  # above any pid: relays reach none
+        select.select([server_end], [], [], 30)  # the "go": left unread
+        server_end.close()
+
+    t = threading.Thread(target=child)
+    t.start()
+    try:
+        with ours:
+            code = srv._talk(ours, _request(["models"]), [])
+    finally:
+        t.join()
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+    assert code == 1 and "ended without an exit status" in capsys.readouterr().err

@@ -65,6 +65,8 @@ def _adopt(fds: list[int], request: dict) -> None:
     import resource
 
     os.setpgid(0, 0)  # a Ctrl-C in the server's terminal is not meant for the command
+    for sig in RELAYED:  # nor one held since the fork (the script cannot know this pid yet)
+        signal.signal(sig, signal.SIG_IGN)  # which discards it
     for target, fd in enumerate(fds[:3]):
         os.dup2(fd, target)
     os.fchdir(fds[3])
@@ -128,17 +130,29 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
     try:
         _adopt(fds, request)
     except BaseException:  # noqa: BLE001 - this copy cannot be the script's: it runs it itself
+        try:  # at once: not once the server has reaped this child and closed its connection
+            conn.sendall(b"refused\n")
+        except BaseException:  # noqa: BLE001, S110
+            pass
         os._exit(1)
     try:
         conn.sendall(f"pid {os.getpid()}\n".encode())
         conn.settimeout(10.0)
-        if next(lines(conn), None) != "go":
-            os._exit(1)  # the script went away: run nothing
+        go = next(lines(conn), None)
+    except OSError:  # the script went away (a Ctrl-C before it had the pid): it has said so
+        go = None
+    if go != "go":
+        os._exit(1)  # run nothing
+    try:
         done = threading.Event()
         threading.Thread(target=_watch, args=(conn, done), daemon=True).start()
         from . import main
 
         try:
+            # the relayed signals, held since the fork (_answer), reach the command only
+            # where main()'s or this handler is ready for them: one relayed before "go" or
+            # while the child got ready is the command's interruption, not an internal error
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, RELAYED)
             code = main(request["argv"])
         except SystemExit as exc:  # argparse's --help and its usage errors
             code = exc.code
@@ -154,8 +168,12 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
             run_exit_handlers()
         except KeyboardInterrupt:  # a second Ctrl-C after the command: its status stands
             pass
+        signal.pthread_sigmask(signal.SIG_BLOCK, RELAYED)  # so does a signal while it reports
         done.set()
-        conn.sendall(f"exit {code}\n".encode())
+        try:
+            conn.sendall(f"exit {code}\n".encode())
+        except OSError:  # the script is gone (killed): nobody to tell, nothing went wrong
+            pass
     except BaseException as exc:  # noqa: BLE001 - the child must end here, whatever happened
         try:
             print(f"quadwind: internal error in the served command: {exc!r}", file=sys.stderr)
@@ -236,6 +254,7 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
     try:
         while True:
             _reap(children)
+            _wake(children)
             if time.monotonic() - last > idle_minutes * 60:
                 reason = f"idle for {idle_minutes:g} min"
                 break
@@ -247,12 +266,15 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
                         break
                 except OSError:
                     pass
+                if not _still_at(path, inode):  # nobody can reach it: it would idle for an hour
+                    reason = "its socket was removed or taken by another server"
+                    break
             try:
                 conn, _ = srv.accept()
             except TimeoutError:
                 continue
             last = time.monotonic()
-            pid, argv = _answer(conn, srv)
+            pid, argv = _answer(conn, srv, list(children.values()))
             if isinstance(pid, int) and pid > 0:
                 children[pid] = conn  # kept, to report how the child ended (_reap)
                 served += 1
@@ -275,9 +297,24 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
     return 0
 
 
-def _answer(conn: socket.socket, srv: socket.socket) -> tuple:
-    """One connection: ``("stop", "")``, ``(child's pid, command line)`` or ``(0, "")``."""
+def _still_at(path, inode: int) -> bool:
+    """Whether the socket at ``path`` is still the server's (two started at once: the later
+    one's replaces it; a cleaner of /tmp may remove it)."""
+    try:
+        return path.stat().st_ino == inode
+    except OSError:
+        return False
+
+
+def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
+    """One connection: ``("stop", "")``, ``(child's pid, command line)`` or ``(0, "")``.
+
+    ``others``: the connections of the children still running, which the new child closes:
+    a copy there kept a script whose child ended without a status line (its adoption
+    refused) waiting for the end of connection until that other command ended.
+    """
     fds: list[int] = []
+    pid = -1
     try:
         if not same_user(conn):
             return 0, ""
@@ -287,16 +324,51 @@ def _answer(conn: socket.socket, srv: socket.socket) -> tuple:
             return "stop", ""
         if len(fds) != N_FDS or not _valid(request):
             return 0, ""
-        pid = os.fork()
-        if pid == 0:
-            srv.close()
-            _child(conn, fds, request)
+        # the child holds Ctrl-C, SIGTERM and SIGHUP until its command can take them
+        # (_child): one that came before it had reset the server's handlers made it run the
+        # server's own loop and finally (which removes the socket), or an "internal error"
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, RELAYED)
+        try:
+            pid = os.fork()
+            if pid == 0:
+                try:
+                    srv.close()
+                    for other in others:
+                        other.close()
+                    _child(conn, fds, request)
+                finally:
+                    os._exit(1)  # the child never goes back to the server's code
+        finally:
+            if pid != 0:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
         return pid, " ".join(request["argv"])
     except (OSError, ValueError):  # a client that went away or sent garbage: the next one
         return 0, ""
     finally:
         for fd in fds:
             os.close(fd)
+
+
+def _wake(children: dict) -> None:
+    """Continue the command of a script that is gone, so that its watch can end it.
+
+    A command stopped with its script (Ctrl-Z) and the script then killed (``kill -9 %1``)
+    stayed stopped for good, and with it the watch that would have ended it (and a
+    ``quadwind serve --stop``, which waits for it).
+    """
+    import select
+
+    poll = select.poll()
+    pids = {}
+    for pid, conn in children.items():
+        poll.register(conn, select.POLLRDHUP if hasattr(select, "POLLRDHUP") else 0)
+        pids[conn.fileno()] = pid
+    for fd, events in poll.poll(0):
+        if events & (select.POLLHUP | getattr(select, "POLLRDHUP", 0)):
+            try:
+                os.killpg(pids[fd], signal.SIGCONT)
+            except OSError:
+                pass
 
 
 def _reap(children: dict, wait: bool = False) -> None:
