@@ -169,6 +169,94 @@ def test_a_bad_replay_file_is_one_line_naming_it(tmp_path, capsys, rows, header,
     assert not out.exists()
 
 
+def _pq(**cols):
+    return lambda f: pq.write_table(pa.table(cols), f)
+
+
+GOOD = b"0,5,0,0\n100,5,0,0\n"
+
+
+@pytest.mark.parametrize(
+    "name, data, message",
+    [
+        # a duplicated column was read as its last copy
+        ("dup.csv", b"t,u,v,w,u\n0,5,0,0,1\n100,5,0,0,1\n", "column 'u' appears twice"),
+        # both forms: u, v, w was taken, speed, direction_deg ignored
+        ("both.csv", b"t,u,v,w,speed,direction_deg\n0,5,0,0,1,90\n100,5,0,0,1,90\n", "both"),
+        # a negative speed flew as the opposite direction
+        ("neg.csv", b"t,speed,direction_deg\n0,5,0\n100,-5,0\n", "row 3: speed = -5 m/s"),
+        # a field past the header's was dropped (e.g. a decimal comma splitting a number)
+        ("extra.csv", b"t,u,v,w\n0,5,0,0\n100,5,0,0,5\n", "row 3: 5 fields, but the header has 4"),
+        # the rows were counted without the blank lines: the error named line 4
+        ("blank.csv", b"t,u,v,w\n\n0,5,0,0\n\n100,5,0,0\n5,1,1,1\n", "row 6: t = 5 s does not"),
+        # a units row in units it did not know was 'not a number' in column t
+        ("ms.csv", b"t,u,v,w\nms,m/s,m/s,m/s\n" + GOOD, "row 2: column 't' is in 'ms'"),
+        ("rad.csv", b"t,speed,direction_deg\ns,m/s,rad\n0,5,0\n100,5,0\n", "is in 'rad'"),
+        # float() reads '1_00' as 100
+        ("sep.csv", b"t,u,v,w\n0,5,0,0\n1_00,5,0,0\n", "row 3: column 't' is not a number"),
+        ("latin1.csv", b"t,u,v,w\n0,5,0,0\n100,5,0,0 # caf\xe9\n", "0xe9 at offset 31, line 3"),
+        ("semi.csv", b"t;u;v;w\n0;5;0;0\n100;5;0;0\n", "no column 't'; the columns are t;u;v;w"),
+        ("adir.csv", None, "is a directory"),
+        # a timestamp or duration became its count of ms, a bool 1.0, a string a number
+        (
+            "ts.parquet",
+            _pq(t=pa.array([0, 100], pa.timestamp("s")), u=[5.0] * 2, v=[0.0] * 2, w=[0.0] * 2),
+            "column 't' is of type timestamp",
+        ),
+        (
+            "dur.parquet",
+            _pq(t=pa.array([0, 100], pa.duration("s")), u=[5.0] * 2, v=[0.0] * 2, w=[0.0] * 2),
+            "of type duration",
+        ),
+        (
+            "bool.parquet",
+            _pq(t=[0.0, 100.0], u=[True] * 2, v=[0.0] * 2, w=[0.0] * 2),
+            "column 'u' is of type bool",
+        ),
+        (
+            "str.parquet",
+            _pq(t=[0.0, 100.0], u=["5"] * 2, v=[0.0] * 2, w=[0.0] * 2),
+            "column 'u' is of type string",
+        ),
+        # a list column was a ValueError traceback (exit 1)
+        (
+            "list.parquet",
+            _pq(t=[0.0, 100.0], u=[5.0] * 2, v=[0.0] * 2, w=[0.0] * 2, x=[[1], [2]]),
+            "column 'x' is of type list",
+        ),
+    ],
+)
+def test_an_odd_replay_file_is_refused_in_one_line(tmp_path, capsys, name, data, message):
+    f = tmp_path / name
+    if data is None:
+        f.mkdir()
+    elif callable(data):
+        data(f)
+    else:
+        f.write_bytes(data)
+    out = tmp_path / "out"
+    assert main(["run", "paper-s1", "--set", f"wind.replay={f}", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and name in err and message in err, err
+    assert not out.exists()
+
+
+def test_a_bom_crlf_and_a_parquet_by_its_bytes_read_like_the_plain_file(tmp_path):
+    from quadwind.models.wind.replay import read_replay
+
+    plain = _write_csv(tmp_path / "w.csv", [(0, 5, 1, 0), (100, 6, 0, 2)])
+    want = [a.tolist() for a in read_replay(plain)]
+    # Excel's "CSV UTF-8" starts with a byte-order mark: it was part of the name 't'
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes().replace(b"\n", b"\r\n"))
+    # a Parquet file named .PARQUET (or not .parquet at all) was read as CSV: 'not UTF-8'
+    table = pa.table({"t": [0.0, 100.0], "u": [5.0, 6.0], "v": [1.0, 0.0], "w": [0.0, 2.0]})
+    for f in (tmp_path / "w.PARQUET", tmp_path / "w.dat"):
+        pq.write_table(table, f)
+    for f in (bom, tmp_path / "w.PARQUET", tmp_path / "w.dat"):
+        assert [a.tolist() for a in read_replay(f)] == want, f
+
+
 def test_a_schedule_longer_than_16_pieces(tmp_path):
     pieces = ", ".join(f"{{until = {i + 1}.0, value = {i % 5}.0}}" for i in range(40))
     cfg = quadwind.load(

@@ -5,17 +5,20 @@
 about E z, like ``wind.direction_deg``), any length.  A CSV may carry a units row after the
 header (``s, m/s, m/s, m/s`` or ``s, m/s, deg``); a Parquet field its ``unit`` metadata;
 either, if present, must say those units.  Times must increase strictly, start at or before
-0 and hold no NaN.  Past the file's end ``wind.replay_after_end`` says what happens:
-``error`` (refused before the flight if the run is longer than the file), ``hold`` (the last
-sample) or ``wrap`` (the record repeats).  The replayed wind is the wind at every height,
-unless ``wind.replay_height`` is set: then the power law of Eq. (41) with ``wind.alpha``
-scales it from that height.  Turbulence (``[turbulence]``) adds on top, or is switched off.
+0 and hold no NaN; speeds are >= 0; names are distinct, and a file holds one of the two forms
+(docs/wind.md says what else a CSV may and may not hold).  Past the file's end
+``wind.replay_after_end`` says what happens: ``error`` (refused before the flight if the run
+is longer than the file), ``hold`` (the last sample) or ``wrap`` (the record repeats).  The
+replayed wind is the wind at every height, unless ``wind.replay_height`` is set: then the
+power law of Eq. (41) with ``wind.alpha`` scales it from that height.  Turbulence
+(``[turbulence]``) adds on top, or is switched off.
 """
 
 from __future__ import annotations
 
 import csv
 import math
+from array import array
 from pathlib import Path
 from typing import NamedTuple
 
@@ -47,82 +50,197 @@ def _fail(path, what):
     raise ConfigError(f"wind.replay = {str(path)!r}: {what}")
 
 
-def _rows_csv(path: Path):
+def _number(cell: str) -> float:
+    # float() also reads "1_000" as 1000: a digit separator no CSV writer puts in a number
+    if "_" in cell:
+        raise ValueError(cell)
+    return float(cell)
+
+
+def _is_number(cell: str) -> bool:
     try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        _fail(path, "not a UTF-8 text file")
-    rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)]
-    if not rows:
-        _fail(path, "empty file")
-    header = [c.strip() for c in rows[0]]
-    body = rows[1:]
-    if body and all(c.strip() in UNITS.values() or not c.strip() for c in body[0]):
-        units = [c.strip() for c in body[0]]
-        for name, unit in zip(header, units, strict=False):
-            if name in UNITS and unit and unit != UNITS[name]:
-                _fail(path, f"row 2: column {name!r} is in {unit!r}; it must be in {UNITS[name]}")
-        body, first = body[1:], 3
-    else:
-        first = 2
-    cols = {}
-    for j, name in enumerate(header):
-        vals = []
-        for i, r in enumerate(body):
+        _number(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def _header(path, names, where):
+    """The column names, each named once."""
+    seen = {}
+    for j, name in enumerate(names):
+        if not name:
+            _fail(path, f"{where}: column {j + 1} has no name; the columns are {', '.join(names)}")
+        if name in seen:
+            _fail(
+                path,
+                f"{where}: column {name!r} appears twice (columns {seen[name] + 1} and {j + 1}); "
+                "each column must be named once",
+            )
+        seen[name] = j
+    if "t" not in seen:
+        _fail(path, f"no column 't'; the columns are {', '.join(names)}")
+    cart, polar = {"u", "v", "w"} <= set(seen), {"speed", "direction_deg"} <= set(seen)
+    if cart and polar:
+        _fail(
+            path,
+            "has both columns u, v, w and speed, direction_deg; keep one of the two forms "
+            "(which one is the wind is not for the simulator to guess)",
+        )
+    if not (cart or polar):
+        _fail(path, f"needs columns t, u, v, w or t, speed, direction_deg; has {', '.join(names)}")
+
+
+def _bad_utf8(path: Path) -> str:
+    """Where a file stops being UTF-8: the byte, its offset and its line."""
+    import codecs
+
+    dec = codecs.getincrementaldecoder("utf-8")()
+    offset, line = 0, 1
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
             try:
-                vals.append(float(r[j]))
-            except (IndexError, ValueError):
-                _fail(path, f"row {first + i}: column {name!r} is not a number ({r!r})")
-        cols[name] = np.array(vals)
-    return cols, first
+                dec.decode(chunk)
+            except UnicodeDecodeError as exc:
+                # the decoder may hold back up to 3 bytes of a character split across chunks
+                at = max(exc.start - len(exc.object) + len(chunk), 0)
+                bad = chunk[at : at + 1] or chunk[:1]
+                line += chunk[:at].count(b"\n")
+                return f"byte 0x{bad[0]:02x} at offset {offset + at}, line {line}"
+            offset += len(chunk)
+            line += chunk.count(b"\n")
+    return "at its end"
+
+
+def _rows_csv(path: Path):
+    """``(columns, line of each sample)``: read a line at a time, the numbers kept as float64.
+
+    Row numbers are the file's lines (the header is line 1), blank lines included.
+    """
+    try:
+        # utf-8-sig: a byte-order mark (Excel's "CSV UTF-8") is not part of the first name
+        f = open(path, encoding="utf-8-sig", newline="")  # noqa: SIM115 (closed below)
+    except OSError as exc:
+        _fail(path, f"cannot read ({exc.strerror or exc})")
+    header = None
+    units_seen = False
+    cols: list = []
+    lines = array("q")
+    reader = csv.reader(f)
+    with f:
+        try:
+            for r in reader:
+                line = reader.line_num
+                if not any(c.strip() for c in r):
+                    continue
+                if header is None:
+                    header = [c.strip() for c in r]
+                    _header(path, header, "row 1" if line == 1 else f"row {line} (the header)")
+                    cols = [array("d") for _ in header]
+                    continue
+                if len(r) != len(header):
+                    _fail(
+                        path,
+                        f"row {line}: {len(r)} fields, but the header has {len(header)} "
+                        f"({', '.join(header)})",
+                    )
+                if not units_seen and not lines and not any(_is_number(c) for c in r):
+                    units_seen = True  # the units row: right after the header, no number in it
+                    for name, cell in zip(header, r, strict=True):
+                        unit = cell.strip()
+                        if name in UNITS and unit and unit != UNITS[name]:
+                            _fail(
+                                path,
+                                f"row {line}: column {name!r} is in {unit!r}; "
+                                f"it must be in {UNITS[name]}",
+                            )
+                    continue
+                for j, cell in enumerate(r):
+                    try:
+                        cols[j].append(_number(cell))
+                    except ValueError:
+                        _fail(path, f"row {line}: column {header[j]!r} is not a number ({r!r})")
+                lines.append(line)
+        except UnicodeDecodeError:
+            _fail(path, f"not UTF-8 text ({_bad_utf8(path)}); save the file as UTF-8")
+        except csv.Error as exc:
+            _fail(path, f"row {reader.line_num + 1}: not CSV ({exc})")
+    if header is None:
+        _fail(path, "empty file")
+    cols = {name: np.frombuffer(c, dtype=float) for name, c in zip(header, cols, strict=True)}
+    return cols, lines
 
 
 def _rows_parquet(path: Path):
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     try:
         table = pq.read_table(path)
     except Exception as exc:  # pyarrow raises several kinds: say which file and why
-        _fail(path, f"not a readable Parquet file ({type(exc).__name__})")
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        _fail(path, f"not a readable Parquet file ({why})")
+    _header(path, table.schema.names, "the schema")
     cols = {}
     for field in table.schema:
         unit = (field.metadata or {}).get(b"unit", b"").decode()
         if field.name in UNITS and unit and unit != UNITS[field.name]:
             _fail(path, f"column {field.name!r} is in {unit!r}; it must be in {UNITS[field.name]}")
+        # numbers only: a timestamp or duration became its count of ms or ns, a bool 0 or 1,
+        # a string a number or a traceback
+        if not (pa.types.is_integer(field.type) or pa.types.is_floating(field.type)):
+            _fail(
+                path,
+                f"column {field.name!r} is of type {field.type}; it must hold numbers "
+                "(integer or floating point)",
+            )
         # a copy: Arrow's zero-copy view is read-only, and numba types a read-only array
         # apart, so a Parquet replay compiled a kernel of its own beside a CSV one
         cols[field.name] = np.array(table[field.name].to_numpy(zero_copy_only=False), float)
-    return cols, 1
+    return cols, range(1, table.num_rows + 1)
+
+
+def _is_parquet(path: Path) -> bool:
+    if path.suffix.lower() == ".parquet":
+        return True
+    try:
+        with open(path, "rb") as f:
+            return f.read(4) == b"PAR1"  # Parquet's magic number, whatever the file's name
+    except OSError:
+        return False
 
 
 def read_replay(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(t, u, v, w)`` of a wind file, validated; every error names the file and the row."""
     path = Path(path)
+    if path.is_dir():
+        _fail(path, "is a directory, not a file; give a CSV or Parquet file")
     if not path.is_file():
         _fail(path, "no such file")
-    cols, first = _rows_parquet(path) if path.suffix == ".parquet" else _rows_csv(path)
-    if "t" not in cols:
-        _fail(path, f"no column 't'; the columns are {', '.join(cols)}")
-    if {"u", "v", "w"} <= set(cols):
+    cols, rows = _rows_parquet(path) if _is_parquet(path) else _rows_csv(path)
+    if {"u", "v", "w"} <= set(cols):  # the one form _header let through
         u, v, w = cols["u"], cols["v"], cols["w"]
-    elif {"speed", "direction_deg"} <= set(cols):
-        d = np.radians(cols["direction_deg"])
-        u, v, w = cols["speed"] * np.cos(d), cols["speed"] * np.sin(d), np.zeros_like(d)
     else:
-        _fail(path, f"needs columns t, u, v, w or t, speed, direction_deg; has {', '.join(cols)}")
+        sp = cols["speed"]
+        neg = np.nonzero(sp < 0)[0]
+        if neg.size:
+            i = int(neg[0])
+            _fail(path, f"row {rows[i]}: speed = {sp[i]:g} m/s; a wind speed must be >= 0")
+        d = np.radians(cols["direction_deg"])
+        u, v, w = sp * np.cos(d), sp * np.sin(d), np.zeros_like(d)
     t = cols["t"]
     if len(t) < 1:
         _fail(path, "no samples")
     for name, a in (("t", t), ("u", u), ("v", v), ("w", w)):
         bad = np.nonzero(~np.isfinite(a))[0]
         if bad.size:
-            _fail(path, f"row {first + int(bad[0])}: {name} is not finite")
+            _fail(path, f"row {rows[int(bad[0])]}: {name} is not finite")
     steps = np.diff(t)
     if steps.size and steps.min() <= 0:
         i = int(np.argmin(steps > 0)) + 1
-        _fail(path, f"row {first + i}: t = {t[i]:g} s does not increase (previous {t[i - 1]:g} s)")
+        _fail(path, f"row {rows[i]}: t = {t[i]:g} s does not increase (previous {t[i - 1]:g} s)")
     if t[0] > 0:
-        _fail(path, f"row {first}: the first time t = {t[0]:g} s is after the start (t = 0)")
+        _fail(path, f"row {rows[0]}: the first time t = {t[0]:g} s is after the start (t = 0)")
     return (np.ascontiguousarray(a, dtype=float) for a in (t, u, v, w))
 
 
