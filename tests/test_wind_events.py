@@ -257,6 +257,19 @@ def test_a_bom_crlf_and_a_parquet_by_its_bytes_read_like_the_plain_file(tmp_path
         assert [a.tolist() for a in read_replay(f)] == want, f
 
 
+def test_a_replay_file_under_the_power_law_is_refused_before_the_flight(tmp_path, capsys):
+    # it was not flown, and the run's hash then read it: a missing file was an internal
+    # error (exit 1) after the flight
+    out = tmp_path / "out"
+    for f in (_write_csv(tmp_path / "w.csv", [(0, 5, 0, 0), (100, 5, 0, 0)]), tmp_path / "no.csv"):
+        sets = ["wind.model=power-law", f"wind.replay={f}", "simulation.duration=0.5"]
+        argv = ["run", "paper-s1", "--out", str(out)]
+        assert main([*argv, *(a for s in sets for a in ("--set", s))]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and f.name in err and "does not read it" in err, err
+        assert not out.exists()
+
+
 def test_a_schedule_longer_than_16_pieces(tmp_path):
     pieces = ", ".join(f"{{until = {i + 1}.0, value = {i % 5}.0}}" for i in range(40))
     cfg = quadwind.load(

@@ -411,8 +411,9 @@ def turbulence_noise(cfg: Config, seed_seq: np.random.SeedSequence | None = None
 def config_hash(cfg: Config) -> str:
     """A stable hash of the fully resolved config (seed included) and its plug-in sources."""
     data = cfg.to_dict()
-    if cfg.wind.replay:  # the measured wind's bytes, not only its path
-        data["replay_sha256"] = hashlib.sha256(Path(cfg.wind.replay).read_bytes()).hexdigest()
+    if cfg.wind.replay and Path(cfg.wind.replay).is_file():  # its bytes, not only its path
+        with open(cfg.wind.replay, "rb") as f:  # a chunk at a time: a record may be large
+            data["replay_sha256"] = hashlib.file_digest(f, "sha256").hexdigest()
     data["plugin_sources"] = [
         cfg.selected(f).source.get("sha256", "") for f in ("controller", "trajectory", "wind")
     ] + [cfg.selected(f).source.get("sha256", "") for f in ("turbulence", "vehicle")]

@@ -71,6 +71,13 @@ class Config:
         object.__setattr__(self, "models", MappingProxyType(dict(self.models)))
         check_ranges(self)  # every number in its range before anything is derived from it
         dur = self.simulation.duration
+        if self.wind.replay and self.wind.model == "power-law":
+            # the file was not flown, and the run's hash then failed on it after the flight
+            raise ConfigError(
+                f"wind.replay = {self.wind.replay!r}: set, but wind.model = 'power-law' does "
+                "not read it; set wind.model = 'replay' (or 'auto') to fly the file, or unset "
+                'wind.replay (wind.replay = "")'
+            )
         for key in ("speed", "direction_deg"):
             pieces = getattr(self.wind, key)
             if self.wind.enabled and pieces[-1].until < dur:
