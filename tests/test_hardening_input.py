@@ -90,6 +90,28 @@ def test_5_a_study_file_that_is_not_utf8(tmp_path, capsys):
     refuse(["sweep", str(bad)], tmp_path, capsys, "study.toml", "UTF-8")
 
 
+def test_5_a_byte_order_mark_starts_a_toml_file_as_nothing(tmp_path):
+    # Notepad's UTF-8 starts with one: it was 'not valid TOML: Invalid statement (line 1)'
+    from quadwind.runs.sweep import load_study
+
+    text = 'base = "hover"\n[simulation]\nduration = 2.0\n'
+    plain, bom = tmp_path / "plain.toml", tmp_path / "bom.toml"
+    plain.write_text(text, encoding="utf-8")
+    bom.write_text(text, encoding="utf-8-sig")
+    assert load_config(str(bom)).to_dict() == load_config(str(plain)).to_dict()
+    study = '[study]\nbase = "hover"\nseeds = 2\n[grid]\n"vehicle.mass" = [1.0, 1.1]\n'
+    (tmp_path / "s.toml").write_text(study, encoding="utf-8-sig")
+    load_study(str(tmp_path / "s.toml"))
+
+
+def test_5_a_tune_objective_that_is_not_utf8(tmp_path, capsys):
+    # Path.read_text() raised UnicodeDecodeError, which is no OSError: a traceback, exit 1
+    bad = tmp_path / "objective.toml"
+    bad.write_bytes("[objective]\n# Übung\n".encode("latin-1"))
+    args = ["tune", "hover", "--controller", "rsmc", "--objective", str(bad)]
+    refuse(args, tmp_path, capsys, "objective.toml", "UTF-8")
+
+
 def test_5_ranges_are_checked_for_the_python_api_too():
     with pytest.raises(ConfigError, match="vehicle.g"):
         load("hover", ["vehicle.g=1e-300"])

@@ -40,7 +40,9 @@ def read_text(path, where: str | None = None) -> str:
     except OSError as exc:
         raise ConfigError(f"{where}: cannot read ({exc.strerror or exc})") from None
     try:
-        return data.decode("utf-8")
+        # a byte-order mark (Windows Notepad's UTF-8) is no part of the text: TOML refused
+        # it as 'Invalid statement (at line 1, column 1)'
+        return data.decode("utf-8").removeprefix("\ufeff")
     except UnicodeDecodeError as exc:
         raise ConfigError(
             f"{where}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "

@@ -39,7 +39,7 @@ from pathlib import Path
 from ..config import Config, ConfigError, dumps_toml, with_values
 from ..metrics import METRIC_COLUMNS, window_start
 from ..optional import require
-from ..schema import FlightStopped
+from ..schema import FlightStopped, read_text
 from .batch import simulate_batch
 
 HELDOUT_START = 1_000_000
@@ -115,8 +115,11 @@ def read_objective(path) -> tuple[Objective, dict]:
     import tomllib
 
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"--objective {p}: is a directory, not a TOML file")
     try:
-        data = tomllib.loads(p.read_text())
+        # read_text: a file that is not UTF-8 was a UnicodeDecodeError traceback (exit 1)
+        data = tomllib.loads(read_text(p, f"--objective {p}"))
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"--objective {p}: {exc}") from None
     unknown = set(data) - {"objective", "tune"}
