@@ -270,6 +270,25 @@ def test_a_replay_file_under_the_power_law_is_refused_before_the_flight(tmp_path
         assert not out.exists()
 
 
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_a_replay_file_too_large_for_memory_is_refused_before_it_is_read(tmp_path, capsys, fmt):
+    # it was read whole (the CSV as text, then lists of strings: ~15x its size) whatever the
+    # memory; now its samples are counted first and checked like the flight log
+    t = np.arange(20000) * 0.01
+    f = tmp_path / f"big.{fmt}"
+    if fmt == "csv":
+        _write_csv(f, [(x, 5, 0, 0) for x in t])
+    else:
+        pq.write_table(pa.table({"t": t, "u": t * 0 + 5, "v": t * 0, "w": t * 0}), f)
+    out = tmp_path / "out"
+    args = ["run", "paper-s1", "--set", f"wind.replay={f}", "--max-memory", "100K"]
+    assert main([*args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "big." in err and "reading it needs about" in err, err
+    assert "20,000 samples x 4 columns" in err and "--max-memory" in err, err
+    assert not out.exists()
+
+
 def test_a_schedule_longer_than_16_pieces(tmp_path):
     pieces = ", ".join(f"{{until = {i + 1}.0, value = {i % 5}.0}}" for i in range(40))
     cfg = quadwind.load(

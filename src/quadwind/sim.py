@@ -354,10 +354,28 @@ def check(cfg: Config, max_memory: int | None = None, flight_log: bool = True) -
     available; not with ``flight_log=False``: the caller does not fly), before any flight.
     Returns ``cfg``.
     """
+    check_replay_memory(cfg, max_memory)
     if flight_log:
         check_memory(cfg, max_memory=max_memory)
     kernel_args(cfg)
     return cfg
+
+
+def check_replay_memory(cfg: Config, max_memory: int | None = None) -> int:
+    """Refuse a measured-wind file too large to read into memory; return the bytes needed."""
+    if not cfg.wind.replay or cfg.selected("wind").name != "replay":
+        return 0
+    from .models.wind.replay import memory_needed
+
+    need, rows, cols = memory_needed(cfg.wind.replay)
+    limit, where = memory.budget(max_memory)
+    if limit is not None and need > limit:
+        raise ConfigError(
+            f"wind.replay = {cfg.wind.replay!r}: reading it needs about {memory.fmt(need)} "
+            f"({rows:,} samples x {cols} columns), more than {memory.fmt(limit)} ({where}); "
+            "thin the record (fewer samples) or cut it to the flight"
+        )
+    return need
 
 
 def check_memory(cfg: Config, copies: int = 1, max_memory: int | None = None) -> int:

@@ -210,6 +210,31 @@ def _is_parquet(path: Path) -> bool:
         return False
 
 
+def memory_needed(path) -> tuple[int, int, int]:
+    """``(bytes, samples, columns)`` reading the file will take, at most; counted, not read.
+
+    A CSV's lines (a pass over its bytes) times its header's columns, 8 bytes each, with the
+    line numbers and the u, v, w of the speed form; a Parquet file's from its metadata, the
+    Arrow table and its float64 copy.  0 for a file that cannot be opened (read_replay says why).
+    """
+    path = Path(path)
+    try:
+        if _is_parquet(path):
+            import pyarrow.parquet as pq
+
+            meta = pq.ParquetFile(path).metadata
+            rows, cols = meta.num_rows, meta.num_columns
+            return rows * cols * 8 * 2 + rows * 8 * 4, rows, cols
+        with open(path, "rb") as f:
+            head = f.readline()
+            rows, cols = 0, head.count(b",") + 1
+            while chunk := f.read(1 << 24):
+                rows += chunk.count(b"\n")
+        return rows * (cols + 5) * 8, rows, cols
+    except Exception:  # noqa: BLE001 (an unreadable file is read_replay's to name)
+        return 0, 0, 0
+
+
 def read_replay(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(t, u, v, w)`` of a wind file, validated; every error names the file and the row."""
     path = Path(path)
