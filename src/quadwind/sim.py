@@ -354,10 +354,28 @@ def check(cfg: Config, max_memory: int | None = None, flight_log: bool = True) -
     available; not with ``flight_log=False``: the caller does not fly), before any flight.
     Returns ``cfg``.
     """
+    check_replay_memory(cfg, max_memory)
     if flight_log:
         check_memory(cfg, max_memory=max_memory)
     kernel_args(cfg)
     return cfg
+
+
+def check_replay_memory(cfg: Config, max_memory: int | None = None) -> int:
+    """Refuse a measured-wind file too large to read into memory; return the bytes needed."""
+    if not cfg.wind.replay or cfg.selected("wind").name != "replay":
+        return 0
+    from .models.wind.replay import memory_needed
+
+    need, rows, cols = memory_needed(cfg.wind.replay)
+    limit, where = memory.budget(max_memory)
+    if limit is not None and need > limit:
+        raise ConfigError(
+            f"wind.replay = {cfg.wind.replay!r}: reading it needs about {memory.fmt(need)} "
+            f"({rows:,} samples x {cols} columns), more than {memory.fmt(limit)} ({where}); "
+            "thin the record (fewer samples) or cut it to the flight"
+        )
+    return need
 
 
 def check_memory(cfg: Config, copies: int = 1, max_memory: int | None = None) -> int:
@@ -411,8 +429,9 @@ def turbulence_noise(cfg: Config, seed_seq: np.random.SeedSequence | None = None
 def config_hash(cfg: Config) -> str:
     """A stable hash of the fully resolved config (seed included) and its plug-in sources."""
     data = cfg.to_dict()
-    if cfg.wind.replay:  # the measured wind's bytes, not only its path
-        data["replay_sha256"] = hashlib.sha256(Path(cfg.wind.replay).read_bytes()).hexdigest()
+    if cfg.wind.replay and Path(cfg.wind.replay).is_file():  # its bytes, not only its path
+        with open(cfg.wind.replay, "rb") as f:  # a chunk at a time: a record may be large
+            data["replay_sha256"] = hashlib.file_digest(f, "sha256").hexdigest()
     data["plugin_sources"] = [
         cfg.selected(f).source.get("sha256", "") for f in ("controller", "trajectory", "wind")
     ] + [cfg.selected(f).source.get("sha256", "") for f in ("turbulence", "vehicle")]
