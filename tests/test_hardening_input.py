@@ -199,6 +199,7 @@ def test_9_max_memory_limits_the_log(tmp_path, capsys):
     out = tmp_path / "thin"
     code = main([*args, "--set", "simulation.log_every=20", "--out", str(out), "--quiet"])
     assert code == 0 and (out / "meta.json").is_file()
+    capsys.readouterr()  # a cold cache's "compiling flight kernels" is that flight's, not the next
     refuse(["run", "hover", "--max-memory", "lots"], tmp_path, capsys, "--max-memory")
 
 
