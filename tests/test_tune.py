@@ -174,7 +174,10 @@ def test_a_plugin_raising_in_flight_stops_the_tuning_in_one_line(
     args = ["tune", "paper-s1", *(a for s in SETS for a in ("--set", s)), "--controller", "pd"]
     args += ["--trials", "2", "--seeds", "2", "--heldout", "1", "--out", str(tmp_path / "t")]
     assert main([*args, "--no-progress"]) == 3  # was 0: "best of 2 trials", no word of it
-    err = capsys.readouterr().err
+    # on a cold cache the first flight says "compiling flight kernels" first
+    err = "".join(
+        ln for ln in capsys.readouterr().err.splitlines(True) if "compiling flight" not in ln
+    )
     assert err.count("\n") == 1 and "Traceback" not in err
     assert "tune: run 1 stopped by an error after t = 0.0490 s: plug-in p.py:" in err
     assert not (tmp_path / "t" / "best.toml").exists()
