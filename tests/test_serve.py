@@ -212,8 +212,11 @@ def test_a_killed_script_ends_its_command_and_ignored_signals_stay_ignored(
 
 def test_a_script_killed_while_stopped_ends_its_command(server, tmp_path, reaper):
     # Ctrl-Z stops the command with its script; `kill -9 %1` then left the command stopped
-    # for good, with the watch that would have ended it
-    p, child = _long_batch(server, tmp_path, reaper)
+    # for good, with the watch that would have ended it.  The script runs as a shell's job
+    # does, in a process group of its own under a parent of the same session: in pytest's
+    # group, orphaned when the suite itself was started in a new session (setsid, a CI
+    # runner), the kernel discards a stop signal, and the script never stopped
+    p, child = _long_batch(server, tmp_path, reaper, process_group=0)
     p.send_signal(signal.SIGTSTP)
     deadline = time.monotonic() + 30
     while not (_state(p.pid) == "T" and _state(child) == "T"):
