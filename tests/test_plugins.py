@@ -264,17 +264,32 @@ def test_plugins_run_as_plain_python_with_numba_disabled(user_dir, tmp_path):
     assert np.abs(rows[0][1:4]).max() > 1e-3  # the vehicle moved: a real flight, not zeros
 
 
-def test_importing_a_plugin_module_from_python_registers_it(user_dir):
+def _imported_spiral(user_dir):
+    """``import spiral`` from the examples folder (it registers "spiral" on import)."""
     sys.path.insert(0, str(user_dir))
     try:
-        import spiral  # noqa: F401  (registers "spiral" on import)
+        import spiral  # noqa: F401
 
-        cfg = quadwind.load("calm", ["trajectory.kind=spiral", "simulation.duration=0.5"])
-        res = quadwind.simulate(cfg)
-        assert res.status.ok and cfg.plugins.files == (str(user_dir / "spiral.py"),)
-        assert res["z_d"][-1] == pytest.approx(5.0 + 0.1 * 0.5)
+        return quadwind.load("calm", ["trajectory.kind=spiral", "simulation.duration=0.5"])
     finally:
         sys.path.remove(str(user_dir))
+
+
+def test_importing_a_plugin_module_from_python_registers_it(user_dir):
+    cfg = _imported_spiral(user_dir)
+    assert cfg.plugins.files == (str(user_dir / "spiral.py"),)
+    assert cfg.selected("trajectory").source.get("module") == "spiral"
+
+
+@pytest.mark.slow  # a kernel of its own: it imports the model by the module's own name
+def test_a_plugin_module_imported_from_python_flies(user_dir):
+    cfg = _imported_spiral(user_dir)
+    sys.path.insert(0, str(user_dir))  # the generated kernel imports it by that name
+    try:
+        res = quadwind.simulate(cfg)
+    finally:
+        sys.path.remove(str(user_dir))
+    assert res.status.ok and res["z_d"][-1] == pytest.approx(5.0 + 0.1 * 0.5)
 
 
 # --------------------------------------------------------------------------------------
@@ -367,7 +382,9 @@ def test_a_plugin_build_that_fails_is_one_line_before_any_flight(tmp_path, capsy
     "edit, says",
     [
         (("return P(HEIGHT)", "return P(HEIGHT)\n\n\ndef lift(t):\n    return t"), "line 21"),
-        (("def desired(p, t):", "def desired(p, t, extra):"), "signature"),
+        pytest.param(  # a kernel of its own, as above: numba's other kind of refusal
+            ("def desired(p, t):", "def desired(p, t, extra):"), "signature", marks=pytest.mark.slow
+        ),
     ],
     ids=["python-function", "signature"],
 )
