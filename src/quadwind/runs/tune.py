@@ -40,6 +40,7 @@ from ..config import Config, ConfigError, dumps_toml, with_values
 from ..metrics import METRIC_COLUMNS, window_start
 from ..optional import require
 from ..schema import FlightStopped, read_text
+from ..sim import Status
 from .batch import simulate_batch
 
 HELDOUT_START = 1_000_000
@@ -214,10 +215,8 @@ def evaluate(cfg: Config, spec: TuneSpec, start: int, n: int, threads: int = 0):
     # divergence, every trial of a raising plug-in came out "best of N trials", exit 0
     for r in rows:
         if r["status"] == "error":
-            raise FlightStopped(
-                f"tune: run {r['run']} stopped by an error after t = {r['diverged_at']:.4f} s: "
-                f"{r['reason']}"
-            )
+            status = Status(r["status"], r["diverged_at"], r["reason"])
+            raise FlightStopped(f"tune: run {r['run']} {status}")
     scores = [spec.objective.score(r, dur) for r in rows]
     return sum(scores) / n, rows, scores
 
