@@ -184,6 +184,11 @@ def user_specs(specs) -> list:
     return [s for s in specs if not s.source.get("builtin", True)]
 
 
+def _cache_copy(spec) -> str | None:
+    """The file a plug-in model's code runs from: its copy in the cache (same lines)."""
+    return getattr(sys.modules.get(spec.source.get("module", "")), "__file__", None)
+
+
 def _where_it_raised(exc: Exception, users) -> str:
     """The line of the plug-in that raised ``exc`` if it ran as Python, else how to find it.
 
@@ -193,15 +198,12 @@ def _where_it_raised(exc: Exception, users) -> str:
 
     if not config.DISABLE_JIT:
         return "(NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback)"
-    copies = {}
-    for spec in users:  # the code runs from its copy in the cache, with the same lines
-        copy = getattr(sys.modules.get(spec.source.get("module", "")), "__file__", None)
-        if copy:
-            copies[os.path.realpath(copy)] = spec.source.get("file")
+    copies = {os.path.realpath(c): s.source.get("file") for s in users if (c := _cache_copy(s))}
     frames = traceback.extract_tb(exc.__traceback__)
     for frame in reversed(frames):
-        if os.path.realpath(frame.filename) in copies:
-            return f"(at {copies[os.path.realpath(frame.filename)]} line {frame.lineno})"
+        user_file = copies.get(os.path.realpath(frame.filename))
+        if user_file:
+            return f"(at {user_file} line {frame.lineno})"
     return f"(at {frames[-1].filename} line {frames[-1].lineno})" if frames else ""
 
 
@@ -235,7 +237,7 @@ def compiling(specs):
         text = str(exc)
         blamed = []
         for spec in users:
-            copy = getattr(sys.modules.get(spec.source.get("module", "")), "__file__", None)
+            copy = _cache_copy(spec)
             m = copy and re.search(rf'{re.escape(Path(copy).name)}", line (\d+)', text)
             if m:
                 blamed.append(f"{spec.source.get('file')} (line {m.group(1)})")
