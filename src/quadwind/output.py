@@ -97,6 +97,10 @@ def _batch(schema, data):
     return pa.RecordBatch.from_arrays(cols, schema=schema)
 
 
+#: the formats :func:`write_timeseries` writes a run's table in
+RUN_FORMATS = ("parquet", "csv")
+
+
 def write_timeseries(path: Path, result: Result, fmt: str = "parquet") -> Path:
     """Write the logged columns; units go into the Parquet schema (or a CSV sidecar).
 

@@ -626,12 +626,13 @@ class Result:
         anything is refused unless ``force`` is true and quadwind wrote it (it is then
         replaced); a file quadwind did not write is never overwritten.  Returns the folder.
         """
-        from .output import write_run  # a convenience that calls up a layer
+        from .output import RUN_FORMATS, write_run  # a convenience that calls up a layer
 
         if not isinstance(out, str | os.PathLike):
             raise ConfigError(f"Result.save(out={out!r}): out is a folder's path (str or Path)")
-        if format not in ("parquet", "csv"):
-            raise ConfigError(f"Result.save(format={format!r}): allowed: 'parquet', 'csv'")
+        if format not in RUN_FORMATS:
+            allowed = ", ".join(map(repr, RUN_FORMATS))
+            raise ConfigError(f"Result.save(format={format!r}): allowed: {allowed}")
         if not isinstance(force, bool):
             raise ConfigError(f"Result.save(force={force!r}): allowed: True, False")
         # a refusal names the argument, not the command line's --out and --force ('' is

@@ -45,11 +45,11 @@ def max_memory(args) -> int | None:
 
 
 def run(args, command: str) -> int:
-    from ..output import check_out, write_run
+    from ..output import RUN_FORMATS, check_out, write_run
     from ..sim import simulate
 
-    if args.format not in ("parquet", "csv"):
-        raise ConfigError(f"--format {args.format}: allowed: parquet, csv")
+    if args.format not in RUN_FORMATS:
+        raise ConfigError(f"--format {args.format}: allowed: {', '.join(RUN_FORMATS)}")
     cfg = load_config(args)
     check_out(args.out, args.force)  # before the flight, not after it
     res = simulate(cfg)
