@@ -216,11 +216,12 @@ def read_animation_source(d) -> tuple[dict, dict]:
     return cols, meta
 
 
-def animate_run(d, path, allow_plugins: bool = False) -> Path:
+def animate_run(d, path, allow_plugins: bool = False, source=None) -> Path:
     """Render one run folder as an animation (``.gif``, ``.html`` or ``.mp4``).
 
     The rotor positions come from the folder's ``config.toml``; ``allow_plugins`` loads the
-    plug-in files it names (a plug-in run's), which run code.
+    plug-in files it names (a plug-in run's), which run code.  ``source``: what
+    :func:`read_animation_source` gave for ``d`` already (the folder is not read again).
     """
     require("matplotlib", "plot")
     path = check_animation_target(path)
@@ -229,7 +230,7 @@ def animate_run(d, path, allow_plugins: bool = False) -> Path:
     from ..sim import geometry
 
     d = Path(d)
-    cols, meta = read_animation_source(d)
+    cols, meta = source if source is not None else read_animation_source(d)
     positions, _ = geometry(load_config(str(d / "config.toml"), allow_plugins=allow_plugins))
     title = _title(d, meta)
     return animate(cols, np.asarray(positions), path, title)
