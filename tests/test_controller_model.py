@@ -9,13 +9,15 @@ import math
 
 import numpy as np
 import pytest
+from ctrl_util import HOVER
 
 import quadwind
 
 G = 9.81
 HOVER = [
     "controller.kind=rsmc",
-    "trajectory.kind=hover",
+    # the hover point on the circle model (R = 0): the kernel the RSMC's other tests compile
+    *HOVER[1:],
     "simulation.duration=0.2",
     "initial.position=[0, 0, 5]",
     "simulation.log_every=1",

@@ -295,7 +295,10 @@ FLIGHTS = {
     "rsmc-hover-options": (
         "paper-s2",
         [
-            "trajectory.kind=hover",
+            # the hover point on the circle model (R = 0), whose kernel the RSMC's other
+            # flights compile: the options below are what this flight is about
+            "trajectory.radius=0",
+            "trajectory.omega=0",
             "controller.thrust=projected",
             "controller.switch=sgn",
             "controller.rate=200",

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 import pytest
-from ctrl_util import run
+from ctrl_util import HOVER, run
 from test_baselines import prony, rel_dist
 
 from quadwind.kernels import attitude as att
@@ -46,7 +46,7 @@ def poly_filtered(tau: float) -> np.ndarray:
 
 def _hover_pd(*sets, offset="[1e-5, 0, 5]", duration=20):
     res = run(
-        "hover",
+        *HOVER,  # the circle kernel the PD's other tests compile: the same desired point
         "controller.kind=pd",
         f"simulation.duration={duration}",
         f"initial.position={offset}",

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from ctrl_util import HOVER
 
 import quadwind
 from quadwind.config.presets import preset_names
@@ -66,6 +67,7 @@ def _hover_in_wind(preset, U=5.0, duration=60.0):
     sets = [
         f"vehicle.preset={preset}",
         "controller.kind=rsmc",
+        *HOVER[1:],  # the hover point on the circle kernel the RSMC's other tests compile
         "wind.enabled=true",
         f"wind.speed={U}",
         "wind.alpha=0",
