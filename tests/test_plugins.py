@@ -209,19 +209,76 @@ def _probe(script: Path, plugin: Path, env: dict) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def test_cached_across_processes_and_an_edit_is_never_stale(tmp_path):
+# The same check on the wind sampler, a generated kernel made, cached and locked by the
+# same code (dispatch._module, compile_guard) as the flight's, which compiles in a few
+# seconds where a flight kernel takes half a minute: the default run checks the machinery
+# with it, and -m slow also checks it with a flight
+PROBE_WIND = textwrap.dedent(
+    """
+    import json, sys
+    import quadwind
+    from quadwind import plugins
+    from quadwind.dispatch import wind_sampler
+    from quadwind.runs.wind import wind_columns, wind_record
+    plugins.load_files([sys.argv[1]])
+    cfg = quadwind.load("paper-s1", ["wind.model=probe-wind", "wind.enabled=true",
+                                     "turbulence.enabled=false", "simulation.duration=0.5"])
+    rec = wind_record(cfg, 5.0)
+    k = wind_sampler(cfg)
+    u = rec[-1, [c[0] for c in wind_columns(cfg)].index("u")]
+    print(json.dumps({"z_d": float(u),
+                      "hits": sum(k.stats.cache_hits.values()),
+                      "misses": sum(k.stats.cache_misses.values())}))
+    """
+)
+
+WIND_V1 = textwrap.dedent(
+    """
+    from typing import NamedTuple
+    from numba import njit
+    from quadwind.models import MeanWind, register
+
+    SPEED = 5.0
+
+    class P(NamedTuple):
+        w: float
+
+    def build(ctx, section):
+        return P(SPEED)
+
+    @njit(cache=True)
+    def at_time(p, t):
+        return (p.w + 0.5 * t,)
+
+    @njit(cache=True)
+    def at_height(p, tw, z):
+        return (tw[0], 0.0, 0.0)
+
+    @njit(cache=True)
+    def diagnostics(p, t, vw):
+        return (vw[0],)
+
+    register(MeanWind(name="probe-wind", at_time=at_time, at_height=at_height,
+                      diagnostics=diagnostics, build=build,
+                      columns=(("probe_speed", "m/s", "the probe's wind"),)))
+    """
+)
+
+
+def _cached_and_never_stale(tmp_path, probe, source, old):
+    """Two processes in turn on a plug-in, then two at once on an edit of it."""
     env = dict(os.environ, QUADWIND_CACHE_DIR=str(tmp_path / "cache"))
     script = tmp_path / "probe.py"
-    script.write_text(PROBE)
-    plugin = tmp_path / "probe_path.py"
-    plugin.write_text(PATH_V1)
+    script.write_text(probe)
+    plugin = tmp_path / "probe_model.py"
+    plugin.write_text(source)
     first = _probe(script, plugin, env)
     assert first["misses"] == 1 and first["hits"] == 0  # compiled in the first process
     second = _probe(script, plugin, env)
     assert second["misses"] == 0 and second["hits"] == 1  # loaded from the cache
     assert second["z_d"] == first["z_d"] == 5.25
     # an edit of the plug-in (the same length: only the bytes differ) changes the next run
-    plugin.write_text(PATH_V1.replace("HEIGHT = 5.0", "HEIGHT = 7.0").replace("0.5 * t", "0.9 * t"))
+    plugin.write_text(source.replace(f"{old} = 5.0", f"{old} = 7.0").replace("0.5 * t", "0.9 * t"))
     # two processes start on the edited plug-in at once: one compiles, the other waits for it
     # (dispatch.compile_guard) and loads its machine code instead of compiling a second copy
     procs = [
@@ -239,6 +296,15 @@ def test_cached_across_processes_and_an_edit_is_never_stale(tmp_path):
     third, fourth = (json.loads(o[0].strip().splitlines()[-1]) for o in outs)
     assert third["z_d"] == fourth["z_d"] == pytest.approx(7.45)
     assert sorted((r["misses"], r["hits"]) for r in (third, fourth)) == [(0, 1), (1, 0)]
+
+
+def test_cached_across_processes_and_an_edit_is_never_stale(tmp_path):
+    _cached_and_never_stale(tmp_path, PROBE_WIND, WIND_V1, "SPEED")
+
+
+@pytest.mark.slow  # two flight kernels of their own, half a minute each
+def test_a_flight_kernel_is_cached_across_processes_and_an_edit_is_never_stale(tmp_path):
+    _cached_and_never_stale(tmp_path, PROBE, PATH_V1, "HEIGHT")
 
 
 def test_plugins_run_as_plain_python_with_numba_disabled(user_dir, tmp_path):
