@@ -221,14 +221,20 @@ def test_compare_needs_two_runs_and_writes_nothing_otherwise(runs, tmp_path):
     assert not (tmp_path / "c").exists()
 
 
-def test_animate_writes_a_gif_whose_frames_move(runs, tmp_path):
+def test_animate_writes_a_gif_whose_frames_move(runs, tmp_path, monkeypatch):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from PIL import Image
 
+    draws = []
+    draw = FigureCanvasAgg.draw
+    monkeypatch.setattr(FigureCanvasAgg, "draw", lambda self: draws.append(1) or draw(self))
     _, a, _ = runs
     gif = tmp_path / "flight.gif"
     assert main(["animate", str(a), "--out", str(gif)]) == 0
     im = Image.open(gif)
     assert im.n_frames > 10
+    # each frame drawn once, and the still (matplotlib's own save draws each one twice)
+    assert len(draws) == im.n_frames + 1
     frames = []
     for i in (0, im.n_frames - 1):
         im.seek(i)

@@ -121,6 +121,11 @@ def animate(ts: dict, rotors: np.ndarray, out: Path, title: str = "", fps: int =
     frame(len(idx) // 2)
     fig.savefig(out.with_name(f"{out.stem}-frame.png"), dpi=DPI)  # a still, for reports
     tmp = out.with_name(f".{out.name}.tmp{out.suffix}")
+    # Animation.save draws every frame twice: after each update it calls draw_idle, which
+    # a non-interactive canvas (Agg) carries out at once, and then the writer's savefig
+    # draws the frame again; the second draw alone makes the file, so the first is skipped
+    # (this figure is never shown): half the time, the same frames
+    fig.canvas.draw_idle = lambda *args, **kwargs: None
     try:
         if out.suffix == ".html":
             tmp.write_text(offline_buttons(anim.to_jshtml(fps=fps, default_mode="once")))
