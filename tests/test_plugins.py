@@ -608,6 +608,36 @@ def test_a_plugin_raising_in_flight_writes_its_run_says_so_in_one_line_and_exits
     assert "ZeroDivisionError" in meta["reason"]
 
 
+def test_a_batch_in_which_a_plugin_raised_keeps_every_run_and_exits_3(
+    monkeypatch, tmp_path, capsys
+):
+    # some runs that diverge are a result (exit 0); a plug-in's exception is a bug to see
+    from quadwind import plugins, sim
+
+    flights = []
+
+    def fly(*call):  # a stand-in kernel: the second flight's plug-in raises after 3 rows
+        log = call[-1]
+        flights.append(len(flights))
+        rows = 3 if len(flights) == 2 else len(log)
+        log[:rows, 1:] = 0.0
+        log[:rows, 0] = np.arange(rows) * 0.001
+        if rows < len(log):
+            raise ZeroDivisionError("division by zero")
+        return 0, rows, 0.0
+
+    user = plugins.user_specs
+    monkeypatch.setattr(sim, "flight_kernel", lambda cfg: fly)
+    monkeypatch.setattr(plugins, "user_specs", lambda specs: list(specs) or user(specs))
+    out = tmp_path / "mc"
+    argv = ["batch", "hover", "--runs", "3", "--threads", "1", "--no-progress", "--out", str(out)]
+    assert main([*argv, "--set", "simulation.duration=0.01"]) == 3
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "1 error (" in err and "ZeroDivisionError" in err, err
+    runs = pq.read_table(out / "runs.parquet")
+    assert runs.column("status").to_pylist() == ["ok", "error", "ok"]
+
+
 def _divides(tmp_path) -> Path:
     """PATH_V1 as ``divides.py``, whose path divides by zero from t = 0.05 s."""
     plugin = tmp_path / "divides.py"

@@ -285,8 +285,10 @@ def batch(args, command: str) -> int:
     )
     if len(bad):
         print(f"quadwind: {not_ok_summary(res.metrics, bad)}", file=sys.stderr)
-    # a batch none of whose flights finished diverged as a whole; some not ok is a result
-    return EXIT_DIVERGED if len(bad) == args.runs else 0
+    # a batch none of whose flights finished diverged as a whole; some not ok is a result,
+    # but not a plug-in's exception (a bug, not the physics of those runs): it must be seen
+    errored = bool((res.metrics["status"] == "error").any())
+    return EXIT_DIVERGED if len(bad) == args.runs or errored else 0
 
 
 def not_ok_summary(m: dict, bad) -> str:
