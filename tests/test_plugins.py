@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -461,14 +462,13 @@ def test_a_plugin_numba_cannot_compile_is_one_line(tmp_path, capsys, edit, says)
     plugin = tmp_path / "uncompilable.py"
     plugin.write_text(text if "lift(t):" in text else text.replace("lift(t)", "t"))
     sets = [f"trajectory.kind={name}", "controller.kind=pd", "simulation.duration=0.1"]
-    cfg = quadwind.load("hover", sets, plugins=[str(plugin)])
-    with pytest.raises(quadwind.ConfigError, match=f"uncompilable.py.*{name!r}: numba cannot"):
-        quadwind.simulate(cfg)
     out = tmp_path / "out"
     argv = ["run", "hover", "--plugin", str(plugin), "--out", str(out)]
+    # one failed compile (~6 s, never cached): simulate()'s ConfigError is what main() prints
     assert main([*argv, *(a for s in sets for a in ("--set", s))]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]  # after "compiling flight kernels"
-    assert "uncompilable.py" in err and says in err and "internal error" not in err
+    assert re.search(f"uncompilable.py.*{name!r}: numba cannot", err), err
+    assert says in err and "internal error" not in err
     assert not out.exists()
 
 
