@@ -105,7 +105,7 @@ def test_html_animation_frames_step_when_played(tmp_path):
     args = ["run", "paper-s1", "--set", "simulation.duration=22", "--out", str(run), "--quiet"]
     assert main(args) == 0
     page = tmp_path / "flight.html"
-    assert main(["animate", str(run), "--out", str(page)]) == 0
+    assert main(["animate", str(run), "--out", str(page), "--frames", "40"]) == 0
     found = probe(page, tmp_path)
     assert all(done and w > 0 for _, done, w in found["imgs"])
     before, after = found["before"], found["after"]

@@ -221,6 +221,26 @@ def test_compare_needs_two_runs_and_writes_nothing_otherwise(runs, tmp_path):
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.parametrize("frames", ["1", "1001", "-3"])
+def test_animate_refuses_a_frame_count_outside_2_to_1000_in_one_line(
+    runs, tmp_path, capsys, frames
+):
+    _, a, _ = runs
+    gif = tmp_path / "flight.gif"
+    assert main(["animate", str(a), "--out", str(gif), "--frames", frames]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"quadwind: error: --frames {frames}: allowed: 2 to 1000", err
+    assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_animate_by_default_draws_the_animation_modules_frame_count():
+    from quadwind.cli import build_parser
+    from quadwind.report.animate import MAX_FRAMES
+
+    args = build_parser().parse_args(["animate", "D", "--out", "f.gif"])
+    assert args.frames == MAX_FRAMES
+
+
 def test_animate_writes_a_gif_whose_frames_move(runs, tmp_path, monkeypatch):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from PIL import Image
@@ -230,9 +250,9 @@ def test_animate_writes_a_gif_whose_frames_move(runs, tmp_path, monkeypatch):
     monkeypatch.setattr(FigureCanvasAgg, "draw", lambda self: draws.append(1) or draw(self))
     _, a, _ = runs
     gif = tmp_path / "flight.gif"
-    assert main(["animate", str(a), "--out", str(gif)]) == 0
+    assert main(["animate", str(a), "--out", str(gif), "--frames", "24"]) == 0
     im = Image.open(gif)
-    assert im.n_frames > 10
+    assert im.n_frames == 24
     # each frame drawn once, and the still (matplotlib's own save draws each one twice)
     assert len(draws) == im.n_frames + 1
     frames = []
@@ -251,7 +271,7 @@ def test_animate_a_plugin_runs_folder_with_allow_plugins(runs, tmp_path, capsys,
 
     drawn = []
 
-    def draw(cols, positions, path, title):  # the frames are test_animate_writes_a_gif's
+    def draw(cols, positions, path, title, frames):  # the frames: test_animate_writes_a_gif
         drawn.append(len(positions))
         path.write_bytes(b"GIF89a")
         return path

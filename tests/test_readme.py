@@ -38,7 +38,7 @@ QUICK = {
     "scenario": None,
     "plot": None,
     "compare": None,
-    "animate": None,
+    "animate": (r"(quadwind animate .*)", r"\1 --frames 24"),
     "vehicle": None,
     "models": None,
 }

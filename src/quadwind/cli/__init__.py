@@ -124,6 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", help="a 'quadwind run' folder")
     p.add_argument("--out", required=True, help="FILE.gif, FILE.html or FILE.mp4 (needs ffmpeg)")
     p.add_argument("--force", action="store_true", help="replace an existing file")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=120,
+        help="at most N frames, evenly spaced in time (default 120; 2-1000)",
+    )
     _add_plugin_args(p)  # the vehicle's geometry comes from its config, which may name them
     p.set_defaults(func=commands.animate)
 

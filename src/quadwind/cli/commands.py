@@ -175,8 +175,14 @@ def compare(args, command: str) -> int:
 
 def animate(args, command: str) -> int:
     from .. import plugins
-    from ..runs.look import animate_run, check_animation_target, read_animation_source
+    from ..runs.look import (
+        animate_run,
+        check_animation_target,
+        check_frames,
+        read_animation_source,
+    )
 
+    check_frames(args.frames)
     target = check_animation_target(args.out)
     source = read_animation_source(args.dir)  # a bad folder: refused before the target is touched
     if target.exists() and not args.force:
@@ -184,7 +190,9 @@ def animate(args, command: str) -> int:
     plugins.load_files(args.plugins)
     # a plug-in run's config.toml names its files: the refusal offered --allow-plugins,
     # which animate did not have, so no plug-in run could be animated
-    path = animate_run(args.dir, target, allow_plugins=args.allow_plugins, source=source)
+    path = animate_run(
+        args.dir, target, allow_plugins=args.allow_plugins, source=source, frames=args.frames
+    )
     print(f"animation -> {path}")
     return 0
 

@@ -4,8 +4,8 @@ A matplotlib animation of a run's ``timeseries.parquet``: the desired path, the 
 the vehicle's body axes and rotors (drawn enlarged so they show at the path's scale; the
 title says by how much), the desired point, the wind vector at the vehicle, and a time
 cursor.  Written as MP4 (with ffmpeg), GIF (Pillow) or a self-contained HTML page
-(``Animation.to_jshtml``, no encoder needed).  At most :data:`MAX_FRAMES` frames, evenly
-spaced in time.
+(``Animation.to_jshtml``, no encoder needed).  At most :data:`MAX_FRAMES` frames (or the
+number asked for, up to :data:`MAX_FRAMES_ALLOWED`), evenly spaced in time.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy as np
 from .figures import _plt
 
 MAX_FRAMES = 120
+MAX_FRAMES_ALLOWED = 1000  # a GIF's frames are all held in memory, ~0.55 MB each
 DPI = 72
 FORMATS = (".mp4", ".gif", ".html")
 
@@ -55,8 +56,16 @@ def _rot(q):
     )  # Eq. (23), body to earth
 
 
-def animate(ts: dict, rotors: np.ndarray, out: Path, title: str = "", fps: int = 12) -> Path:
-    """Render the run ``ts`` (columns) with rotor positions ``rotors`` (n x 3, body, m)."""
+def animate(
+    ts: dict,
+    rotors: np.ndarray,
+    out: Path,
+    title: str = "",
+    fps: int = 12,
+    frames: int = MAX_FRAMES,
+) -> Path:
+    """Render the run ``ts`` (columns) with rotor positions ``rotors`` (n x 3, body, m);
+    at most ``frames`` frames, evenly spaced in time."""
     out = Path(out)
     if out.suffix not in FORMATS:
         raise ValueError(f"{out}: the animation is written as {', '.join(FORMATS)}")
@@ -64,7 +73,7 @@ def animate(ts: dict, rotors: np.ndarray, out: Path, title: str = "", fps: int =
     from matplotlib import animation
 
     t = ts["t"]
-    idx = np.unique(np.linspace(0, len(t) - 1, min(MAX_FRAMES, len(t))).round().astype(int))
+    idx = np.unique(np.linspace(0, len(t) - 1, min(frames, len(t))).round().astype(int))
     pos = np.column_stack([ts["x"], ts["y"], ts["z"]])
     des = np.column_stack([ts["x_d"], ts["y_d"], ts["z_d"]])
     span = max(np.ptp(np.vstack([pos, des]), axis=0).max(), 1e-6)

@@ -208,6 +208,20 @@ def check_animation_target(path) -> Path:
     return p
 
 
+def check_frames(frames) -> int:
+    """Refuse a frame count outside 2-1000 (a GIF holds every frame in memory while it is
+    written, ~0.55 MB each: 1,000 frames are about half a gigabyte)."""
+    from ..report.animate import MAX_FRAMES_ALLOWED
+
+    if isinstance(frames, bool) or not isinstance(frames, int):
+        raise ConfigError(
+            f"--frames {frames!r}: must be a whole number from 2 to {MAX_FRAMES_ALLOWED}"
+        )
+    if not 2 <= frames <= MAX_FRAMES_ALLOWED:
+        raise ConfigError(f"--frames {frames}: allowed: 2 to {MAX_FRAMES_ALLOWED}")
+    return frames
+
+
 def read_animation_source(d) -> tuple[dict, dict]:
     """:func:`read_run`, refusing a run that logged no row (nothing to animate)."""
     cols, meta = read_run(d)
@@ -216,14 +230,16 @@ def read_animation_source(d) -> tuple[dict, dict]:
     return cols, meta
 
 
-def animate_run(d, path, allow_plugins: bool = False, source=None) -> Path:
+def animate_run(d, path, allow_plugins: bool = False, source=None, frames: int = 120) -> Path:
     """Render one run folder as an animation (``.gif``, ``.html`` or ``.mp4``).
 
     The rotor positions come from the folder's ``config.toml``; ``allow_plugins`` loads the
     plug-in files it names (a plug-in run's), which run code.  ``source``: what
     :func:`read_animation_source` gave for ``d`` already (the folder is not read again).
+    ``frames``: at most that many frames (2-1000), evenly spaced in time.
     """
     require("matplotlib", "plot")
+    check_frames(frames)
     path = check_animation_target(path)
     from ..config import load as load_config
     from ..report.animate import animate
@@ -233,4 +249,4 @@ def animate_run(d, path, allow_plugins: bool = False, source=None) -> Path:
     cols, meta = source if source is not None else read_animation_source(d)
     positions, _ = geometry(load_config(str(d / "config.toml"), allow_plugins=allow_plugins))
     title = _title(d, meta)
-    return animate(cols, np.asarray(positions), path, title)
+    return animate(cols, np.asarray(positions), path, title, frames=frames)
