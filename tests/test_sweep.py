@@ -365,3 +365,39 @@ def test_external_cluster_survives_a_killed_worker(loopback_cluster, tmp_path):
             got = cols[k][sel]
             want = ref["seed" if k == "run_seed" else k]
             assert all(_same(x, y) for x, y in zip(got, want, strict=True)), k
+
+
+def test_plugin_errors_counts_the_error_runs_and_names_the_first():
+    import pyarrow as pa
+
+    from quadwind.runs.sweep.summary import plugin_errors
+
+    table = pa.table(
+        {
+            "point": [1, 0, 0, 2],
+            "run": [0, 2, 1, 0],
+            "status": ["error", "ok", "error", "diverged"],
+            "reason": ["late", "", "ZeroDivisionError in the flight", "tilt"],
+        }
+    )
+    assert plugin_errors(table) == (2, "point 0, run 1: ZeroDivisionError in the flight")
+    clean = table.set_column(2, "status", pa.array(["ok", "ok", "diverged", "ok"]))
+    assert plugin_errors(clean) == (0, "")
+
+
+def test_a_complete_sweep_in_which_a_plugin_raised_says_so_and_exits_3(
+    tmp_path, capsys, monkeypatch
+):
+    # the sweep's runs fly in Dask worker processes: the outcome run_sweep reports stands in
+    def fake(study, out, **kw):
+        return sweep.SweepOutcome(
+            Path(out), study, 4, 0, 4, 0, 12, 1.0, True, 3,
+            errors=2, first_error="point 0, run 1: ZeroDivisionError",
+        )  # fmt: skip
+
+    monkeypatch.setattr(sweep, "run_sweep", fake)
+    argv = ["sweep", "paper-robustness", "--quick", "--out", str(tmp_path / "s"), "--no-progress"]
+    assert cli.main(argv) == 3
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "2 runs stopped by a plug-in's exception" in err, err
+    assert "point 0, run 1: ZeroDivisionError" in err

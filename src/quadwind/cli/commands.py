@@ -316,7 +316,8 @@ def not_ok_summary(m: dict, bad) -> str:
 
 
 def sweep(args, command: str) -> int:
-    """``quadwind sweep STUDY --out DIR [...]``: exit 0 when complete, 1 if chunks failed."""
+    """``quadwind sweep STUDY --out DIR [...]``: exit 0 when complete, 1 if chunks failed,
+    3 if complete but a plug-in raised in some of its runs (every run is kept)."""
     from .. import plugins
     from ..runs.sweep import load_study, run_sweep
 
@@ -336,7 +337,16 @@ def sweep(args, command: str) -> int:
         f"in {res.wall_time:.1f} s -> {res.out}"
         + (f"; summary {res.summary}" if res.summary else "")
     )
-    return 0 if res.complete else 1
+    if not res.complete:
+        return 1
+    if res.errors:  # as in a batch: a plug-in's exception is a bug, not a result
+        print(
+            f"quadwind: {res.errors} runs stopped by a plug-in's exception (status error; "
+            f"the first at {res.first_error})",
+            file=sys.stderr,
+        )
+        return EXIT_DIVERGED
+    return 0
 
 
 def serve(args, command: str) -> int:

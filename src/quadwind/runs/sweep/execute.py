@@ -25,7 +25,7 @@ from ...config import ConfigError
 from ...output import write_atomic, write_text_atomic
 from .cluster import close, connect
 from .study import MAX_CHUNK, Study, load_study, toml_literal
-from .summary import write_summary
+from .summary import plugin_errors, write_summary
 
 
 @dataclass(frozen=True)
@@ -147,6 +147,8 @@ class SweepOutcome:
     complete: bool
     chunk_size: int
     summary: Path | None = None
+    errors: int = 0  # runs a plug-in's exception stopped (status "error"), in a complete sweep
+    first_error: str = ""  # the first of them: "point P, run R: reason"
 
 
 _CHUNK_FILE = re.compile(r"^p\d{5}-r\d{6}-\d{6}-[0-9a-f]{16}\.parquet$")
@@ -303,7 +305,9 @@ def run_sweep(
         chunk_size=chunk,
     )
     if complete and summarize:
-        outcome.summary = write_summary(study, out, read_results(out, study, chunk))
+        table = read_results(out, study, chunk)
+        outcome.summary = write_summary(study, out, table)
+        outcome.errors, outcome.first_error = plugin_errors(table)
     outdir.finish_dir(out, "sweep", foreign, complete=complete)
     outcome.wall_time = time.perf_counter() - t0
     return outcome

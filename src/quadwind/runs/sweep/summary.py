@@ -51,6 +51,18 @@ def success_mask(study: Study, cols: dict) -> np.ndarray:
         return (np.asarray(cols["status"]) == "ok") & (m < study.tolerance)
 
 
+def plugin_errors(table) -> tuple[int, str]:
+    """How many runs a plug-in's exception stopped (status ``error``), and the first of them
+    (lowest point, then run) as ``"point P, run R: reason"``; ``(0, "")`` if none."""
+    status = np.asarray(table["status"].to_pylist())
+    bad = np.flatnonzero(status == "error")
+    if not len(bad):
+        return 0, ""
+    point, run = table["point"].to_numpy(), table["run"].to_numpy()
+    i = min(bad, key=lambda j: (point[j], run[j]))
+    return len(bad), f"point {point[i]}, run {run[i]}: {table['reason'][int(i)].as_py()}"
+
+
 def point_stats(study: Study, cols: dict) -> list[dict]:
     """Per grid point: runs, successes with a Wilson interval, medians with bootstrap CIs."""
     ok = success_mask(study, cols)
