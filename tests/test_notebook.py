@@ -69,7 +69,18 @@ def test_read_gives_back_the_written_series_with_units(ok_res, tmp_path):
     np.testing.assert_array_equal(df.to_numpy(), ok_res.data)
     assert df.attrs["units"] == ok_res.units
     assert df.attrs["seed"] == ok_res.config.simulation.seed
+    assert df.attrs["status"] == "ok" == ok_res.to_pandas().attrs["status"]
     assert quadwind.units(tmp_path / "timeseries.parquet") == ok_res.units
+    # a run that stopped early says so, as Result.to_pandas does (the table alone, no meta.json)
+    from quadwind.sim import Result, Status
+
+    why = "plug-in x.py: trajectory model 'x': its code raised ZeroDivisionError"
+    stopped = Result(ok_res.data[:5], ok_res.config, Status("error", ok_res.data[4, 0], why))
+    (tmp_path / "stopped").mkdir()
+    write_timeseries(tmp_path / "stopped" / "timeseries.parquet", stopped)
+    attrs = quadwind.read(tmp_path / "stopped").attrs
+    assert attrs["status"] == str(stopped.status) == stopped.to_pandas().attrs["status"]
+    assert attrs["status"].startswith("stopped by an error after t = ")
     (tmp_path / "csv").mkdir()
     write_timeseries(tmp_path / "csv" / "timeseries.parquet", ok_res, fmt="csv")
     dfc = quadwind.read(tmp_path / "csv")

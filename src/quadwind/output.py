@@ -116,7 +116,9 @@ def write_timeseries(path: Path, result: Result, fmt: str = "parquet") -> Path:
         path.with_name("columns.json").write_text(json.dumps(units, indent=1) + "\n")
         return path
     docs = {c[0]: c[2] for c in result.schema}
-    write_parquet(path, names, result.data, {"seed": result.config.simulation.seed}, units, docs)
+    # the status too, so that quadwind.read of the table alone says how the flight ended
+    extra = {"seed": result.config.simulation.seed, "status": str(result.status)}
+    write_parquet(path, names, result.data, extra, units, docs)
     return path
 
 

@@ -95,7 +95,8 @@ def read(path, backend: str = "pandas"):
         A ``.parquet`` or ``.csv`` file, or a folder (a run's, a batch's, a reproduction's).
     backend : {"pandas", "polars"}
         pandas: ``df.attrs["units"]`` maps column -> unit, and ``df.attrs`` holds the file's
-        other metadata (seed, source).  polars frames carry no attributes: take the units
+        other metadata (source; a run's seed and status, as ``Result.to_pandas`` gives them,
+        from its Parquet table).  polars frames carry no attributes: take the units
         from :func:`quadwind.units`.
 
     Returns
