@@ -128,6 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--frames",
         type=int,
         default=120,
+        metavar="N",
         help="at most N frames, evenly spaced in time (default 120; 2-1000)",
     )
     _add_plugin_args(p)  # the vehicle's geometry comes from its config, which may name them
