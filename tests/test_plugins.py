@@ -161,21 +161,34 @@ def test_a_user_wind_model_drives_the_flight_and_the_sampler(user_dir, tmp_path)
 # --------------------------------------------------------------------------------------
 # caching across processes, stale code, the pure-Python mode
 
-PROBE = textwrap.dedent(
+
+def _probe_script(kernel: str, run: str) -> str:
+    """A script that loads the plug-in named on its command line, runs ``run`` (which sets
+    ``value`` and ``k``, the generated kernel ``dispatch.<kernel>`` gave) and prints the value
+    and the kernel's cache hits and misses."""
+    return "\n".join(
+        [
+            "import json, sys",
+            "import quadwind",
+            "from quadwind import plugins",
+            f"from quadwind.dispatch import {kernel}",
+            "plugins.load_files([sys.argv[1]])",
+            textwrap.dedent(run).strip(),
+            'print(json.dumps({"value": float(value),',
+            '                  "hits": sum(k.stats.cache_hits.values()),',
+            '                  "misses": sum(k.stats.cache_misses.values())}))',
+        ]
+    )
+
+
+PROBE = _probe_script(
+    "flight_kernel",
     """
-    import json, sys
-    import quadwind
-    from quadwind import plugins
-    from quadwind.dispatch import flight_kernel
-    plugins.load_files([sys.argv[1]])
     cfg = quadwind.load("hover", ["controller.kind=pd", "trajectory.kind=probe-path",
                                   "simulation.duration=0.5"])
-    res = quadwind.simulate(cfg)
+    value = quadwind.simulate(cfg)["z_d"][-1]
     k = flight_kernel(cfg)
-    print(json.dumps({"z": float(res["z"][-1]), "z_d": float(res["z_d"][-1]),
-                      "hits": sum(k.stats.cache_hits.values()),
-                      "misses": sum(k.stats.cache_misses.values())}))
-    """
+    """,
 )
 
 PATH_V1 = textwrap.dedent(
@@ -214,23 +227,16 @@ def _probe(script: Path, plugin: Path, env: dict) -> dict:
 # same code (dispatch._module, compile_guard) as the flight's, which compiles in a few
 # seconds where a flight kernel takes half a minute: the default run checks the machinery
 # with it, and -m slow also checks it with a flight
-PROBE_WIND = textwrap.dedent(
+PROBE_WIND = _probe_script(
+    "wind_sampler",
     """
-    import json, sys
-    import quadwind
-    from quadwind import plugins
-    from quadwind.dispatch import wind_sampler
     from quadwind.runs.wind import wind_columns, wind_record
-    plugins.load_files([sys.argv[1]])
     cfg = quadwind.load("paper-s1", ["wind.model=probe-wind", "wind.enabled=true",
                                      "turbulence.enabled=false", "simulation.duration=0.5"])
     rec = wind_record(cfg, 5.0)
+    value = rec[-1, [c[0] for c in wind_columns(cfg)].index("u")]
     k = wind_sampler(cfg)
-    u = rec[-1, [c[0] for c in wind_columns(cfg)].index("u")]
-    print(json.dumps({"z_d": float(u),
-                      "hits": sum(k.stats.cache_hits.values()),
-                      "misses": sum(k.stats.cache_misses.values())}))
-    """
+    """,
 )
 
 WIND_V1 = textwrap.dedent(
@@ -277,7 +283,7 @@ def _cached_and_never_stale(tmp_path, probe, source, old):
     assert first["misses"] == 1 and first["hits"] == 0  # compiled in the first process
     second = _probe(script, plugin, env)
     assert second["misses"] == 0 and second["hits"] == 1  # loaded from the cache
-    assert second["z_d"] == first["z_d"] == 5.25
+    assert second["value"] == first["value"] == 5.25
     # an edit of the plug-in (the same length: only the bytes differ) changes the next run
     plugin.write_text(source.replace(f"{old} = 5.0", f"{old} = 7.0").replace("0.5 * t", "0.9 * t"))
     # two processes start on the edited plug-in at once: one compiles, the other waits for it
@@ -295,7 +301,7 @@ def _cached_and_never_stale(tmp_path, probe, source, old):
     outs = [p.communicate(timeout=600) for p in procs]
     assert all(p.returncode == 0 for p in procs), [o[1][-2000:] for o in outs]
     third, fourth = (json.loads(o[0].strip().splitlines()[-1]) for o in outs)
-    assert third["z_d"] == fourth["z_d"] == pytest.approx(7.45)
+    assert third["value"] == fourth["value"] == pytest.approx(7.45)
     assert sorted((r["misses"], r["hits"]) for r in (third, fourth)) == [(0, 1), (1, 0)]
 
 
@@ -559,7 +565,6 @@ def test_an_exception_in_a_plugins_flight_code_is_an_input_error_naming_it():
 def _raising_kernel(whole: int, monkeypatch):
     """A stand-in flight kernel: ``whole`` rows written as the kernel writes them (the time
     last), a row started and left without its time, then a plug-in's division by zero."""
-    from quadwind import plugins, sim
 
     def fly(*call):
         log = call[-1]
@@ -568,6 +573,13 @@ def _raising_kernel(whole: int, monkeypatch):
             if k < whole:
                 log[k, 0] = k * 0.01
         raise ZeroDivisionError("division by zero")
+
+    _stand_in_kernel(fly, monkeypatch)
+
+
+def _stand_in_kernel(fly, monkeypatch):
+    """Fly ``fly`` (a Python stand-in) as every flight's kernel, its models posing as plug-ins."""
+    from quadwind import plugins, sim
 
     user = plugins.user_specs
     monkeypatch.setattr(sim, "flight_kernel", lambda cfg: fly)
@@ -612,8 +624,6 @@ def test_a_batch_in_which_a_plugin_raised_keeps_every_run_and_exits_3(
     monkeypatch, tmp_path, capsys
 ):
     # some runs that diverge are a result (exit 0); a plug-in's exception is a bug to see
-    from quadwind import plugins, sim
-
     flights = []
 
     def fly(*call):  # a stand-in kernel: the second flight's plug-in raises after 3 rows
@@ -626,9 +636,7 @@ def test_a_batch_in_which_a_plugin_raised_keeps_every_run_and_exits_3(
             raise ZeroDivisionError("division by zero")
         return 0, rows, 0.0
 
-    user = plugins.user_specs
-    monkeypatch.setattr(sim, "flight_kernel", lambda cfg: fly)
-    monkeypatch.setattr(plugins, "user_specs", lambda specs: list(specs) or user(specs))
+    _stand_in_kernel(fly, monkeypatch)
     out = tmp_path / "mc"
     argv = ["batch", "hover", "--runs", "3", "--threads", "1", "--no-progress", "--out", str(out)]
     assert main([*argv, "--set", "simulation.duration=0.01"]) == 3
