@@ -230,19 +230,23 @@ def read_animation_source(d) -> tuple[dict, dict]:
     return cols, meta
 
 
-def animate_run(d, path, allow_plugins: bool = False, source=None, frames: int = 120) -> Path:
+def animate_run(
+    d, path, allow_plugins: bool = False, source=None, frames: int | None = None
+) -> Path:
     """Render one run folder as an animation (``.gif``, ``.html`` or ``.mp4``).
 
     The rotor positions come from the folder's ``config.toml``; ``allow_plugins`` loads the
     plug-in files it names (a plug-in run's), which run code.  ``source``: what
     :func:`read_animation_source` gave for ``d`` already (the folder is not read again).
-    ``frames``: at most that many frames (2-1000), evenly spaced in time.
+    ``frames``: at most that many frames (2-1000), evenly spaced in time; None is the
+    animation's own count (:data:`~quadwind.report.animate.MAX_FRAMES`).
     """
     require("matplotlib", "plot")
-    check_frames(frames)
+    from ..report.animate import MAX_FRAMES, animate
+
+    frames = check_frames(MAX_FRAMES if frames is None else frames)
     path = check_animation_target(path)
     from ..config import load as load_config
-    from ..report.animate import animate
     from ..sim import geometry
 
     d = Path(d)

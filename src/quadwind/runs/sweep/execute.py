@@ -147,8 +147,10 @@ class SweepOutcome:
     complete: bool
     chunk_size: int
     summary: Path | None = None
-    errors: int = 0  # runs a plug-in's exception stopped (status "error"), in a complete sweep
-    first_error: str = ""  # the first of them: "point P, run R: reason"
+    # runs a plug-in's exception stopped (status "error"), counted with the summary (a
+    # complete sweep, summarize=True), and the first of them: "point P, run R: reason"
+    errors: int = 0
+    first_error: str = ""
 
 
 _CHUNK_FILE = re.compile(r"^p\d{5}-r\d{6}-\d{6}-[0-9a-f]{16}\.parquet$")
