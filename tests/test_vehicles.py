@@ -152,6 +152,15 @@ def test_a_fault_on_a_rotor_the_vehicle_does_not_have_is_refused():
         quadwind.load("hover", ["faults=[{rotor = 5, time = 1.0}]"])
 
 
+def test_a_fault_table_must_name_its_rotor():
+    # an empty [[faults]] table used to be a complete loss of rotor 1 at t = 0
+    for events in ("[{}]", "[{time = 3.0, effectiveness = 0.5}]"):
+        with pytest.raises(quadwind.ConfigError, match=r"^faults\[0\]\.rotor: missing"):
+            quadwind.load("hover", [f"faults={events}"])
+    (fault,) = quadwind.load("hover", ["faults=[{rotor = 2}]"]).faults
+    assert (fault.rotor, fault.time, fault.kind, fault.effectiveness) == (2, 0.0, "loss", 0.0)
+
+
 def test_a_geometry_without_inertia_is_refused():
     with pytest.raises(quadwind.ConfigError, match="vehicle.inertia"):
         quadwind.load("hover", ["vehicle.geometry=ring"])

@@ -77,8 +77,15 @@ KINDS = (
 )
 
 
+#: The default of a key that has none: a table without it is refused (a fault names its rotor).
+REQUIRED = object()
+
+
 def param(default, kind="float", check=None, doc="", choices=None, n=None, cls=None):
     """A section field: ``default`` and its metadata (see the module docstring).
+
+    ``default`` is :data:`REQUIRED` for a key that every table must give; such fields come
+    before those with defaults (a dataclass's rule).
 
     ``choices`` is a tuple of allowed strings, or a callable returning them (the names of
     the registered models of a family, which plug-ins extend).  Kind ``optfloat`` is a
@@ -90,6 +97,8 @@ def param(default, kind="float", check=None, doc="", choices=None, n=None, cls=N
     if kind in ("float", "optfloat") and isinstance(default, int) and not isinstance(default, bool):
         default = float(default)  # as a value set in a file is: one type, one kernel signature
     meta = {"kind": kind, "check": check, "doc": doc, "choices": choices, "n": n, "cls": cls}
+    if default is REQUIRED:
+        return field(metadata=meta)
     if isinstance(default, list | dict):
         return field(default_factory=lambda d=default: d, metadata=meta)
     return field(default=default, metadata=meta)
@@ -326,9 +335,13 @@ def build_section(section: str, cls: type, data: dict):
     kwargs = {k: coerce(section, k, fields[k], v) for k, v in data.items()}
     # defaults for list-kind fields are lists: coerce them too so every value is a tuple
     for name, f in fields.items():
-        if name not in kwargs and f.default is dataclasses.MISSING:
+        if name in kwargs:
+            continue
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"{section}.{name}: missing (required): {f.metadata['doc']}")
+        if f.default is dataclasses.MISSING:
             kwargs[name] = coerce(section, name, f, f.default_factory())
-        elif name not in kwargs and f.metadata.get("kind") in ("schedule", "section"):
+        elif f.metadata.get("kind") in ("schedule", "section"):
             kwargs[name] = coerce(section, name, f, f.default)
     try:
         return cls(**kwargs)

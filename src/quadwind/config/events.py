@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..schema import ConfigError, build_section, each, finite, param, section_to_dict
+from ..schema import REQUIRED, ConfigError, build_section, each, finite, param, section_to_dict
 
 
 def _nonneg(v):
@@ -54,9 +54,17 @@ class Gust:
 
 @dataclass(frozen=True)
 class Fault:
-    """A motor fault: rotor ``rotor`` loses effectiveness, or sticks, from ``time`` on."""
+    """A motor fault: rotor ``rotor`` loses effectiveness, or sticks, from ``time`` on.
 
-    rotor: int = param(1, "int", check=lambda v: None if v >= 1 else "must be >= 1", doc="1..n")
+    ``rotor`` has no default: an empty ``[[faults]]`` table used to fail rotor 1 at t = 0.
+    """
+
+    rotor: int = param(
+        REQUIRED,
+        "int",
+        check=lambda v: None if v >= 1 else "must be >= 1",
+        doc="the rotor that fails, 1..n",
+    )
     time: float = param(0.0, check=_nonneg, doc="time the fault happens, s")
     kind: str = param(
         "loss", "str", choices=("loss", "stuck"), doc="loss of effectiveness, or stuck"

@@ -72,7 +72,7 @@ def _default(f: dataclasses.Field) -> str:
     elif f.default_factory is not dataclasses.MISSING:
         v = f.default_factory()
     else:
-        return ""
+        return "required"
     if v is None:
         return "unset"
     if isinstance(v, str):
