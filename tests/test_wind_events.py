@@ -270,6 +270,18 @@ def test_a_replay_file_under_the_power_law_is_refused_before_the_flight(tmp_path
         assert not out.exists()
 
 
+def test_a_replay_file_with_the_wind_off_is_refused_before_the_flight(tmp_path, capsys):
+    # wind.enabled is false by default: a [wind] table naming only the file flew calm air
+    out = tmp_path / "out"
+    f = _write_csv(tmp_path / "w.csv", [(0, 5, 0, 0), (100, 5, 0, 0)])
+    argv = ["run", "hover", "--out", str(out), "--set", f"wind.replay={f}"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f.name in err and "wind.enabled = false" in err, err
+    assert not out.exists()
+    assert quadwind.load("hover", [f"wind.replay={f}", "wind.enabled=true"]).wind.enabled
+
+
 @pytest.mark.parametrize("fmt", ["csv", "parquet"])
 def test_a_replay_file_too_large_for_memory_is_refused_before_it_is_read(tmp_path, capsys, fmt):
     # it was read whole (the CSV as text, then lists of strings: ~15x its size) whatever the

@@ -78,6 +78,13 @@ class Config:
                 "not read it; set wind.model = 'replay' (or 'auto') to fly the file, or unset "
                 'wind.replay (wind.replay = "")'
             )
+        if self.wind.replay and not self.wind.enabled:
+            # wind.enabled is false by default: [wind] replay = "mast.csv" alone flew calm air
+            raise ConfigError(
+                f"wind.replay = {self.wind.replay!r}: set, but wind.enabled = false flies no "
+                "wind; set wind.enabled = true to fly the file, or unset wind.replay "
+                '(wind.replay = "")'
+            )
         for key in ("speed", "direction_deg"):
             pieces = getattr(self.wind, key)
             if self.wind.enabled and pieces[-1].until < dur:
