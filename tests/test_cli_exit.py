@@ -11,6 +11,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 from quadwind.cli import errors
 
 
@@ -119,4 +121,26 @@ def test_a_ctrl_c_while_the_parser_is_built_is_an_interruption(monkeypatch, caps
 
     monkeypatch.setattr(cli, "build_parser", interrupted)
     assert cli.main(["models"]) == 130
+    assert capsys.readouterr().err == "quadwind: interrupted\n"
+
+
+def test_a_ctrl_c_while_the_script_looks_for_its_server_is_one_line_and_130(monkeypatch, capsys):
+    # the script hashes every file of the package to name its server's socket: a Ctrl-C
+    # then came before main()'s handler, and was a traceback
+    import quadwind.cli as cli
+
+    def interrupted(argv):
+        raise KeyboardInterrupt
+
+    def exits(code):
+        raise SystemExit(code)
+
+    monkeypatch.setattr(cli.serve, "forward", interrupted)
+    monkeypatch.setattr(cli, "fast_exit", exits)
+    with pytest.raises(SystemExit) as exc:
+        try:
+            cli.entry()
+        except KeyboardInterrupt:  # as it escaped: pytest itself would stop here
+            pytest.fail("the Ctrl-C escaped entry()")
+    assert exc.value.code == 130
     assert capsys.readouterr().err == "quadwind: interrupted\n"

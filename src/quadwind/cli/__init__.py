@@ -218,7 +218,11 @@ def entry() -> None:
     While a ``quadwind serve`` of the same code and environment runs, the command runs in a
     fork of it instead (:func:`quadwind.cli.serve.forward`).
     """
-    code = serve.forward(sys.argv[1:])  # a running `quadwind serve` of this code, if any
+    try:  # a Ctrl-C while the script hashes the package to find its server: no traceback
+        code = serve.forward(sys.argv[1:])  # a running `quadwind serve` of this code, if any
+    except KeyboardInterrupt:
+        print("quadwind: interrupted", file=sys.stderr)
+        fast_exit(130)
     if code is None:
         try:
             code = main()
