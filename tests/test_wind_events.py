@@ -221,8 +221,8 @@ GOOD = b"0,5,0,0\n100,5,0,0\n"
         # a list column was a ValueError traceback (exit 1)
         (
             "list.parquet",
-            _pq(t=[0.0, 100.0], u=[5.0] * 2, v=[0.0] * 2, w=[0.0] * 2, x=[[1], [2]]),
-            "column 'x' is of type list",
+            _pq(t=[0.0, 100.0], u=[5.0] * 2, v=[0.0] * 2, w=[[1.0], [2.0]]),
+            "column 'w' is of type list",
         ),
     ],
 )
@@ -255,6 +255,42 @@ def test_a_bom_crlf_and_a_parquet_by_its_bytes_read_like_the_plain_file(tmp_path
         pq.write_table(table, f)
     for f in (bom, tmp_path / "w.PARQUET", tmp_path / "w.dat"):
         assert [a.tolist() for a in read_replay(f)] == want, f
+
+
+def test_comments_and_the_columns_the_wind_is_not_read_from_are_skipped(tmp_path):
+    # a logger's preamble and its time stamps: 'no column t; the columns are # mast A' and
+    # "column 'stamp' is not a number", where only t, u, v, w are read
+    from quadwind.models.wind.replay import memory_needed, read_replay
+
+    plain = _write_csv(tmp_path / "w.csv", [(0, 5, 1, 0), (100, 6, 0, 2)])
+    want = [a.tolist() for a in read_replay(plain)]
+    logger = tmp_path / "logger.csv"
+    logger.write_text(
+        "# mast A, 10 m\n#logger 2.1\nstamp,t,u,v,w,site\n"
+        "iso,s,m/s,m/s,m/s,\n"
+        "2026-01-01T00:00:00,0,5,1,0,A\n# a gap\n2026-01-01T00:01:40,100,6,0,2,A\n"
+    )
+    pq.write_table(
+        pa.table(
+            {
+                "t": [0.0, 100.0],
+                "stamp": pa.array([0, 100], pa.timestamp("s")),
+                "u": [5.0, 6.0],
+                "v": [1.0, 0.0],
+                "w": [0.0, 2.0],
+                "site": ["A", "A"],
+                "x": [[1], [2]],
+            }
+        ),
+        tmp_path / "logger.parquet",
+    )
+    for f in (logger, tmp_path / "logger.parquet"):
+        assert [a.tolist() for a in read_replay(f)] == want, f
+    assert memory_needed(logger)[2] == 6  # the header's columns, not the comment's
+    # a column the wind is read from still holds numbers only
+    logger.write_text("# mast A\nt,u,v,w\n0,5,1,0\n100,6,0,x\n")
+    with pytest.raises(quadwind.ConfigError, match="row 4: column 'w' is not a number"):
+        read_replay(logger)
 
 
 def test_a_replay_file_under_the_power_law_is_refused_before_the_flight(tmp_path, capsys):

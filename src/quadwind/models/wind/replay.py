@@ -66,7 +66,7 @@ def _is_number(cell: str) -> bool:
 
 
 def _header(path, names, where):
-    """The column names, each named once."""
+    """The column names, each named once; the names of the columns the wind is read from."""
     seen = {}
     for j, name in enumerate(names):
         if not name:
@@ -89,6 +89,7 @@ def _header(path, names, where):
         )
     if not (cart or polar):
         _fail(path, f"needs columns t, u, v, w or t, speed, direction_deg; has {', '.join(names)}")
+    return ("t", "u", "v", "w") if cart else ("t", "speed", "direction_deg")
 
 
 def _bad_utf8(path: Path) -> str:
@@ -115,7 +116,9 @@ def _bad_utf8(path: Path) -> str:
 def _rows_csv(path: Path):
     """``(columns, line of each sample)``: read a line at a time, the numbers kept as float64.
 
-    Row numbers are the file's lines (the header is line 1), blank lines included.
+    Row numbers are the file's lines (the header is line 1), blank lines included.  A line
+    whose first field starts with ``#`` is a comment (a logger's preamble); the columns the
+    wind is not read from are not read at all (a logger's time stamps, a station name).
     """
     try:
         # utf-8-sig: a byte-order mark (Excel's "CSV UTF-8") is not part of the first name
@@ -124,19 +127,21 @@ def _rows_csv(path: Path):
         _fail(path, f"cannot read ({exc.strerror or exc})")
     header = None
     units_seen = False
-    cols: list = []
+    cols: dict = {}
     lines = array("q")
     reader = csv.reader(f)
     with f:
         try:
             for r in reader:
                 line = reader.line_num
-                if not any(c.strip() for c in r):
+                if not any(c.strip() for c in r) or r[0].lstrip().startswith("#"):
                     continue
                 if header is None:
                     header = [c.strip() for c in r]
-                    _header(path, header, "row 1" if line == 1 else f"row {line} (the header)")
-                    cols = [array("d") for _ in header]
+                    used = _header(
+                        path, header, "row 1" if line == 1 else f"row {line} (the header)"
+                    )
+                    cols = {header.index(name): array("d") for name in used}
                     continue
                 if len(r) != len(header):
                     _fail(
@@ -144,20 +149,20 @@ def _rows_csv(path: Path):
                         f"row {line}: {len(r)} fields, but the header has {len(header)} "
                         f"({', '.join(header)})",
                     )
-                if not units_seen and not lines and not any(_is_number(c) for c in r):
+                if not units_seen and not lines and not any(_is_number(r[j]) for j in cols):
                     units_seen = True  # the units row: right after the header, no number in it
-                    for name, cell in zip(header, r, strict=True):
-                        unit = cell.strip()
-                        if name in UNITS and unit and unit != UNITS[name]:
+                    for j in cols:
+                        name, unit = header[j], r[j].strip()
+                        if unit and unit != UNITS[name]:
                             _fail(
                                 path,
                                 f"row {line}: column {name!r} is in {unit!r}; "
                                 f"it must be in {UNITS[name]}",
                             )
                     continue
-                for j, cell in enumerate(r):
+                for j, col in cols.items():
                     try:
-                        cols[j].append(_number(cell))
+                        col.append(_number(r[j]))
                     except ValueError:
                         _fail(path, f"row {line}: column {header[j]!r} is not a number ({r!r})")
                 lines.append(line)
@@ -167,24 +172,30 @@ def _rows_csv(path: Path):
             _fail(path, f"row {reader.line_num + 1}: not CSV ({exc})")
     if header is None:
         _fail(path, "empty file")
-    cols = {name: np.frombuffer(c, dtype=float) for name, c in zip(header, cols, strict=True)}
-    return cols, lines
+    return {header[j]: np.frombuffer(c, dtype=float) for j, c in cols.items()}, lines
 
 
 def _rows_parquet(path: Path):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    try:
-        table = pq.read_table(path)
-    except Exception as exc:  # pyarrow raises several kinds: say which file and why
+    def unreadable(exc):  # pyarrow raises several kinds: say which file and why
         why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         _fail(path, f"not a readable Parquet file ({why})")
-    _header(path, table.schema.names, "the schema")
+
+    try:
+        schema = pq.read_schema(path)
+    except Exception as exc:  # noqa: BLE001
+        unreadable(exc)
+    used = _header(path, schema.names, "the schema")
+    try:
+        table = pq.read_table(path, columns=list(used))  # the others are not read
+    except Exception as exc:  # noqa: BLE001
+        unreadable(exc)
     cols = {}
     for field in table.schema:
         unit = (field.metadata or {}).get(b"unit", b"").decode()
-        if field.name in UNITS and unit and unit != UNITS[field.name]:
+        if unit and unit != UNITS[field.name]:
             _fail(path, f"column {field.name!r} is in {unit!r}; it must be in {UNITS[field.name]}")
         # numbers only: a timestamp or duration became its count of ms or ns, a bool 0 or 1,
         # a string a number or a traceback
@@ -227,6 +238,8 @@ def memory_needed(path) -> tuple[int, int, int]:
             return rows * cols * 8 * 2 + rows * 8 * 4, rows, cols
         with open(path, "rb") as f:
             head = f.readline()
+            while head.lstrip().startswith(b"#"):  # comments before the header
+                head = f.readline()
             rows, cols = 0, head.count(b",") + 1
             while chunk := f.read(1 << 24):
                 rows += chunk.count(b"\n")
