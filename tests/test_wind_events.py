@@ -293,6 +293,22 @@ def test_comments_and_the_columns_the_wind_is_not_read_from_are_skipped(tmp_path
         read_replay(logger)
 
 
+def test_a_replay_file_is_read_once_until_it_changes(tmp_path, monkeypatch):
+    # a batch with dispersions builds every run's wind: it re-read (and re-checked) the file
+    from quadwind.models.wind import replay
+
+    f = _write_csv(tmp_path / "w.csv", [(0, 5, 1, 0), (100, 6, 0, 2)])
+    reads = []
+    real = replay._rows_csv
+    monkeypatch.setattr(replay, "_rows_csv", lambda path: reads.append(path) or real(path))
+    replay._read.cache_clear()
+    first = replay.read_replay(f)
+    assert [a.tolist() for a in replay.read_replay(str(f))] == [a.tolist() for a in first]
+    assert len(reads) == 1
+    _write_csv(f, [(0, 7, 1, 0), (100, 6, 0, 2), (200, 6, 0, 2)])  # a new size and time
+    assert replay.read_replay(f)[1].tolist() == [7.0, 6.0, 6.0] and len(reads) == 2
+
+
 def test_a_replay_file_under_the_power_law_is_refused_before_the_flight(tmp_path, capsys):
     # it was not flown, and the run's hash then read it: a missing file was an internal
     # error (exit 1) after the flight

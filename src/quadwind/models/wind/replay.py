@@ -17,6 +17,7 @@ power law of Eq. (41) with ``wind.alpha`` scales it from that height.  Turbulenc
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from array import array
 from pathlib import Path
@@ -249,12 +250,24 @@ def memory_needed(path) -> tuple[int, int, int]:
 
 
 def read_replay(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(t, u, v, w)`` of a wind file, validated; every error names the file and the row."""
+    """``(t, u, v, w)`` of a wind file, validated; every error names the file and the row.
+
+    The arrays of the last files read are kept, by the file's identity, size and time, and
+    handed out again (they are not to be written to): a batch with dispersions, or a sweep's
+    worker, builds every run's wind, and re-read a 500,000-row file (1.8 s) for each.
+    """
     path = Path(path)
     if path.is_dir():
         _fail(path, "is a directory, not a file; give a CSV or Parquet file")
     if not path.is_file():
         _fail(path, "no such file")
+    st = path.stat()
+    return _read(str(path.resolve()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=2)
+def _read(path, dev, ino, size, mtime_ns):
+    path = Path(path)
     cols, rows = _rows_parquet(path) if _is_parquet(path) else _rows_csv(path)
     if {"u", "v", "w"} <= set(cols):  # the one form _header let through
         u, v, w = cols["u"], cols["v"], cols["w"]
@@ -279,7 +292,7 @@ def read_replay(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         _fail(path, f"row {rows[i]}: t = {t[i]:g} s does not increase (previous {t[i - 1]:g} s)")
     if t[0] > 0:
         _fail(path, f"row {rows[0]}: the first time t = {t[0]:g} s is after the start (t = 0)")
-    return (np.ascontiguousarray(a, dtype=float) for a in (t, u, v, w))
+    return tuple(np.ascontiguousarray(a, dtype=float) for a in (t, u, v, w))
 
 
 def build(ctx, section) -> Replay:
