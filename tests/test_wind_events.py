@@ -36,6 +36,11 @@ def test_a_rise_and_hold_gust_is_the_1_cosine_then_its_amplitude():
     np.testing.assert_allclose(d["gust_z"], 0.8 * v, atol=1e-12)
     np.testing.assert_array_equal(d["gust_x"], 0.0)
     np.testing.assert_allclose(d["w"], d["gust_z"], atol=1e-12)  # no mean wind, no turbulence
+    # wind.enabled is the mean wind's and the turbulence's switch: a gust flies without it
+    off = quadwind.load("hover", [g, "simulation.duration=10"])
+    assert not off.wind.enabled
+    calm = wind_record(off, 5.0)
+    np.testing.assert_array_equal(calm[:, [c[0] for c in wind_columns(off)].index("w")], d["w"])
 
 
 def test_a_full_gust_goes_back_to_zero_and_gusts_add_up():
