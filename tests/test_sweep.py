@@ -262,6 +262,28 @@ def test_local_workers_drop_only_the_logs_of_a_closing_scheduler(caplog):
     assert [r.getMessage() for r in caplog.records] == ["Could not find data: ['x']"]
 
 
+def test_closing_the_local_cluster_kills_a_busy_worker_without_the_nannys_warning(caplog):
+    # a worker compiling its first flight cannot stop in the nanny's 4 s: after a Ctrl-C
+    # the terminal showed "distributed.nanny - WARNING - Worker process still alive after
+    # 4.0 seconds, killing" (once per worker) above "quadwind: interrupted"
+    import logging
+
+    from quadwind.runs.sweep import cluster
+
+    nanny = logging.getLogger("distributed.nanny")
+    killed = "Worker process still alive after 4.0 seconds, killing"
+
+    class Closing:
+        def close(self):
+            nanny.warning(killed)
+            nanny.warning("Restarting worker")
+
+    with caplog.at_level(logging.WARNING, logger="distributed.nanny"):
+        cluster.close(Closing(), Closing())
+        nanny.warning(killed)  # outside a close of ours, it is news again
+    assert [r.getMessage() for r in caplog.records] == ["Restarting worker"] * 2 + [killed]
+
+
 BAD = {
     "unknown axis": ("wind.speed = [4.0, 12.0]", "wind.sped = [4.0, 12.0]", "wind.sped"),
     "empty grid": ("wind.speed = [4.0, 12.0]", "wind.speed = []", "non-empty"),

@@ -108,12 +108,25 @@ def close(client, cluster) -> None:
     """Close the client and the local ``cluster`` (None: an external one stays up).
 
     Ctrl-C is ignored meanwhile: a second one (a user pressing again) would leave a
-    half-closed cluster to Dask's exit hook, which fails with a traceback.
+    half-closed cluster to Dask's exit hook, which fails with a traceback.  A worker that
+    does not stop in time is killed without the nanny's warning.
     """
-    with ctrl_c_ignored():
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    nanny = logging.getLogger("distributed.nanny")
+    nanny.addFilter(_not_killed_on_close)
+    try:
+        with ctrl_c_ignored():
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    finally:
+        nanny.removeFilter(_not_killed_on_close)
+
+
+def _not_killed_on_close(record: logging.LogRecord) -> bool:
+    # a worker busy in compiled code (numba compiling its first flight) cannot stop within
+    # the nanny's 4 s, and is killed: what the close asked for, and no news to the user
+    # (the kernel's compile lock is an flock, released with the process)
+    return not record.getMessage().startswith("Worker process still alive after")
 
 
 @contextlib.contextmanager
