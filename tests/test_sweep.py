@@ -284,6 +284,21 @@ def test_closing_the_local_cluster_kills_a_busy_worker_without_the_nannys_warnin
     assert [r.getMessage() for r in caplog.records] == ["Restarting worker"] * 2 + [killed]
 
 
+def test_the_local_cluster_runs_no_python_in_the_clients_gc_callbacks():
+    # Dask's GC diagnosis does: a Ctrl-C landing in it could not stop the sweep, and
+    # Python printed it as an ignored exception with its traceback
+    import gc
+
+    from quadwind.runs.sweep import cluster
+
+    client, local = cluster.connect(None, 1, lambda line: None)
+    try:
+        owners = [type(getattr(cb, "__self__", None)).__name__ for cb in gc.callbacks]
+    finally:
+        cluster.close(client, local)
+    assert "GCDiagnosis" not in owners, owners
+
+
 BAD = {
     "unknown axis": ("wind.speed = [4.0, 12.0]", "wind.sped = [4.0, 12.0]", "wind.sped"),
     "empty grid": ("wind.speed = [4.0, 12.0]", "wind.speed = []", "non-empty"),

@@ -95,6 +95,12 @@ def connect(scheduler: str | None, workers: int, log):
             preload=[__name__],
         )
         client = Client(cluster)
+        # the local scheduler's GC diagnosis runs Python inside this process's gc callbacks:
+        # a Ctrl-C landing in one was "Exception ignored in: <bound method
+        # GCDiagnosis._gc_callback ...> Traceback ... KeyboardInterrupt", and was lost
+        from distributed.gc import disable_gc_diagnosis
+
+        disable_gc_diagnosis(force=True)
         # the workers register with the scheduler after their processes start: a cluster
         # closed before they have (a Ctrl-C just after) cancels that, with a traceback each
         with contextlib.suppress(TimeoutError):
