@@ -123,7 +123,7 @@ def test_objective_scores_and_refusals():
         Objective(metric="rms")
     with pytest.raises(quadwind.ConfigError, match="objective.effort_weight = -1"):
         Objective(effort_weight=-1)
-    with pytest.raises(quadwind.ConfigError, match="tune trials = 0"):
+    with pytest.raises(quadwind.ConfigError, match="tune --trials 0: allowed"):
         spec(trials=0)
 
 
@@ -155,6 +155,31 @@ def test_a_flight_too_short_for_the_objective_is_refused_before_any(tmp_path, ca
         tune_mod.check_duration(
             short, Objective(metric="final_pos_err", effort_metric="peak_rotor_after20")
         )
+
+
+@pytest.mark.parametrize(
+    "option, value, allowed",
+    [
+        ("--seeds", "1000001", "from 1 to 1,000,000 (flights per trial)"),
+        ("--heldout", "1000001", "from 0 to 1,000,000 (flights of the held-out check)"),
+        ("--trials", str(tune_mod.MAX_TRIALS + 1), "from 1 to 100,000"),
+    ],
+)
+def test_too_many_flights_or_trials_are_refused_before_anything_is_written(
+    tmp_path, capsys, monkeypatch, option, value, allowed
+):
+    # --seeds 99999999 was refused by the first batch, after optuna.db and tune.json were
+    # written ('status: running'), and --resume of that folder failed the same way
+    flown = []
+    monkeypatch.setattr(tune_mod, "simulate_batch", lambda *a, **k: flown.append(1))
+    from quadwind.cli import main
+
+    out = tmp_path / "t"
+    args = ["tune", "paper-s1", "--controller", "pd", "--trials", "2", "--seeds", "1"]
+    assert main([*args, option, value, "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"quadwind: error: tune {option} {value}: allowed: an integer {allowed}\n"
+    assert not out.exists() and not flown
 
 
 def test_a_plugin_raising_in_flight_stops_the_tuning_in_one_line(

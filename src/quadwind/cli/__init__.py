@@ -142,9 +142,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("tune", help="tune a controller's gains with Optuna (resumable)")
     _add_config_args(p)
     p.add_argument("--controller", required=True, help="controller kind (see 'quadwind models')")
-    p.add_argument("--trials", type=int, default=40)
-    p.add_argument("--seeds", type=int, default=4, help="training runs per trial")
-    p.add_argument("--heldout", type=int, default=8, help="held-out runs scored at the end")
+    p.add_argument("--trials", type=int, default=40, help="finished trials (1 to 100,000)")
+    p.add_argument("--seeds", type=int, default=4, help="training runs per trial (1 to 1,000,000)")
+    p.add_argument(
+        "--heldout", type=int, default=8, help="held-out runs scored at the end (0 to 1,000,000)"
+    )
     p.add_argument("--sampler", default="tpe", help="tpe (default) or random")
     p.add_argument("--objective", default=None, help="TOML with [objective], [tune.space]")
     p.add_argument("--out", required=True)

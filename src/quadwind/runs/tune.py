@@ -41,9 +41,11 @@ from ..metrics import METRIC_COLUMNS, window_start
 from ..optional import require
 from ..schema import FlightStopped, read_text
 from ..sim import Status
-from .batch import simulate_batch
+from .batch import MAX_RUNS, simulate_batch
 
-HELDOUT_START = 1_000_000
+HELDOUT_START = 1_000_000  # the held-out runs follow every training run (at most MAX_RUNS)
+#: Most trials of one study: the TPE sampler's cost per trial grows with the trials before it.
+MAX_TRIALS = 100_000
 STUDY = "quadwind-tune"
 SAMPLERS = ("tpe", "random")
 
@@ -96,10 +98,23 @@ class TuneSpec:
     space: dict = field(default_factory=dict)  # gain -> (low, high, "log" | "linear")
 
     def __post_init__(self):
-        for key, low in (("trials", 1), ("seeds", 1), ("heldout", 0), ("seed", 0)):
+        # the upper bounds before anything is written: --seeds 99999999 used to be refused
+        # by the first batch, after optuna.db and tune.json were (and --resume then failed)
+        for key, low, high in (
+            ("trials", 1, MAX_TRIALS),
+            ("seeds", 1, MAX_RUNS),
+            ("heldout", 0, MAX_RUNS),
+            ("seed", 0, None),
+        ):
             v = getattr(self, key)
             if not isinstance(v, int) or isinstance(v, bool) or v < low:
-                raise ConfigError(f"tune {key} = {v!r}: allowed: an integer >= {low}")
+                raise ConfigError(f"tune --{key} {v!r}: allowed: an integer >= {low}")
+            if high is not None and v > high:
+                raise ConfigError(
+                    f"tune --{key} {v}: allowed: an integer from {low} to {high:,}"
+                    + (" (flights per trial)" if key == "seeds" else "")
+                    + (" (flights of the held-out check)" if key == "heldout" else "")
+                )
         if self.sampler not in SAMPLERS:
             raise ConfigError(f"tune sampler = {self.sampler!r}: allowed: {', '.join(SAMPLERS)}")
 
