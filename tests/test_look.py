@@ -262,6 +262,48 @@ def test_animate_writes_a_gif_whose_frames_move(runs, tmp_path, monkeypatch):
     assert np.abs(frames[0] - frames[1]).mean() > 0.1  # the vehicle and cursor moved
     assert main(["animate", str(a), "--out", str(gif)]) == 2  # no silent overwrite
     assert main(["animate", str(a), "--out", str(tmp_path / "f.avi")]) == 2
+    # both files carry the animation's signature, so --force may replace them
+    from quadwind.report.animate import frame_path, signed
+
+    assert signed(gif) and signed(frame_path(gif))
+    assert main(["animate", str(a), "--out", str(gif), "--frames", "2", "--force"]) == 0
+    assert Image.open(gif).n_frames == 2
+
+
+def test_animate_never_replaces_a_file_it_did_not_write(runs, tmp_path, capsys):
+    # a user's my.gif went with --force, and a user's z-frame.png (the still's name beside
+    # z.gif) without it
+    _, a, _ = runs
+    mine, still = tmp_path / "my.gif", tmp_path / "z-frame.png"
+    mine.write_bytes(b"GIF89a mine")
+    still.write_bytes(b"mine")
+    for out, user in ((mine, mine), (tmp_path / "z.gif", still)):
+        for force in ([], ["--force"]):
+            assert main(["animate", str(a), "--out", str(out), "--frames", "2", *force]) == 2
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1 and f"{user} exists and was not written" in err, err
+    assert mine.read_bytes() == b"GIF89a mine" and still.read_bytes() == b"mine"
+    assert not (tmp_path / "z.gif").exists() and not (tmp_path / "my-frame.png").exists()
+
+
+def test_a_runs_own_figures_and_animation_go_with_its_force(runs, tmp_path, capsys):
+    # 'quadwind plot RUN' and 'animate RUN --out RUN/a.gif' write into the run's folder: a
+    # later 'run --force' of it called them "files quadwind did not write" and stopped
+    _, a, _ = runs
+    run = tmp_path / "run"
+    shutil.copytree(a, run)
+    assert main(["plot", str(run)]) == 0
+    assert main(["animate", str(run), "--out", str(run / "a.gif"), "--frames", "2"]) == 0
+    rerun = ["run", "paper-s1", *SHORT, "--out", str(run), "--quiet", "--force"]
+    assert main(rerun) == 0
+    assert not (run / "a.gif").exists() and not (run / "figures").exists()
+    capsys.readouterr()
+    for name in ("notes.txt", "sub/b", "sub/c", "sub/d"):  # a user's files stop it
+        (run / name).parent.mkdir(exist_ok=True)
+        (run / name).write_text("mine")
+    assert main(rerun) == 2
+    err = capsys.readouterr().err
+    assert "(notes.txt, sub/b, sub/c and 1 more)" in err and (run / "sub" / "d").exists()
 
 
 def test_animate_a_plugin_runs_folder_with_allow_plugins(runs, tmp_path, capsys, monkeypatch):

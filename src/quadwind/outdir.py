@@ -80,16 +80,41 @@ def is_ours(path: Path) -> bool:
 
 
 def foreign_files(path: Path) -> list[str]:
-    """Files in our directory ``path`` that its marker does not list (a user's additions)."""
+    """Files in our directory ``path`` that its marker does not list (a user's additions).
+
+    Files in a subdirectory with a marker of its own are ours: ``quadwind plot RUN`` writes
+    ``RUN/figures``, which a ``run --force`` of that folder called "files quadwind did not
+    write".
+    """
     data = marker_data(path)
     if data is None:
         return []
     ours = set(data.get("files", [])) | {MARKER}
     return sorted(
-        str(p.relative_to(path))
-        for p in Path(path).rglob("*")
-        if not p.is_dir() and str(p.relative_to(path)) not in ours
+        rel
+        for rel in (str(p.relative_to(path)) for p in Path(path).rglob("*") if not p.is_dir())
+        if rel not in ours and not _in_marked_subdir(Path(path), rel)
     )
+
+
+def add_files(path: Path, names) -> None:
+    """List ``names`` (files just written into our directory ``path``) in its marker.
+
+    A directory without our marker is left as it is: the files are then the user's folder's.
+    """
+    data = marker_data(path)
+    if data is None:
+        return
+    files = sorted(set(data.get("files", [])) | set(names))
+    extra = {k: v for k, v in data.items() if k not in ("tool", "kind", "files")}
+    write_marker(path, data.get("kind", "run"), files=files, **extra)
+
+
+def names(items, shown: int = 3) -> str:
+    """The first ``shown`` of ``items``, and how many more: for a one-line message."""
+    items = list(items)
+    more = len(items) - shown
+    return ", ".join(items[:shown]) + (f" and {more} more" if more > 0 else "")
 
 
 def _dangerous(out: Path) -> str | None:
@@ -192,7 +217,7 @@ def check_owned(out: Path, force: bool, what: str = "--out") -> None:
     extra = foreign_files(out)
     if extra:
         raise ConfigError(
-            f"{what} {out}: holds files quadwind did not write ({', '.join(extra[:3])}); "
+            f"{what} {out}: holds files quadwind did not write ({names(extra)}); "
             f"{flag} replaces only quadwind's own output: move them first"
         )
 
@@ -377,7 +402,7 @@ def open_dir(
     clash = sorted(rel for rel in foreign if ours is not None and ours(rel))
     if clash:
         raise ConfigError(
-            f"{what} {out}: holds {', '.join(clash[:3])}, which quadwind did not write and "
+            f"{what} {out}: holds {names(clash)}, which quadwind did not write and "
             f"would overwrite; move {'it' if len(clash) == 1 else 'them'} first"
         )
     keep = {k: v for k, v in old.items() if k not in ("tool", "kind", "files", "state", "foreign")}

@@ -183,15 +183,18 @@ def animate(args, command: str) -> int:
     )
 
     check_frames(args.frames)
-    target = check_animation_target(args.out)
+    target = check_animation_target(args.out, args.force)
     source = read_animation_source(args.dir)  # a bad folder: refused before the target is touched
-    if target.exists() and not args.force:
-        raise ConfigError(f"--out {target}: exists; use --force to replace it")
     plugins.load_files(args.plugins)
     # a plug-in run's config.toml names its files: the refusal offered --allow-plugins,
     # which animate did not have, so no plug-in run could be animated
     path = animate_run(
-        args.dir, target, allow_plugins=args.allow_plugins, source=source, frames=args.frames
+        args.dir,
+        target,
+        allow_plugins=args.allow_plugins,
+        source=source,
+        frames=args.frames,
+        force=args.force,
     )
     print(f"animation -> {path}")
     return 0

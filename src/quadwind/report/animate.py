@@ -20,6 +20,29 @@ MAX_FRAMES = 120
 MAX_FRAMES_ALLOWED = 1000  # a GIF's frames are all held in memory, ~0.55 MB each
 DPI = 72
 FORMATS = (".mp4", ".gif", ".html")
+#: Written into every file of an animation (a GIF comment, a PNG text chunk, an HTML comment,
+#: MP4 metadata): ``--force`` replaces a file that carries it, and no other.
+SIGNATURE = "written by quadwind animate"
+
+
+def frame_path(out: Path) -> Path:
+    """The still written beside an animation ``out`` (its middle frame, for reports)."""
+    return out.with_name(f"{out.stem}-frame.png")
+
+
+def signed(path: Path) -> bool:
+    """Whether the file ``path`` carries :data:`SIGNATURE` (near its start, or its end)."""
+    mark = SIGNATURE.encode()
+    try:
+        with open(path, "rb") as f:
+            if mark in f.read(1 << 16):
+                return True
+            f.seek(0, 2)
+            f.seek(max(f.tell() - (1 << 16), 0))
+            return mark in f.read()
+    except OSError:
+        return False
+
 
 # matplotlib's player draws its buttons with Font Awesome icons from a CDN: offline (or
 # behind a firewall) they are blank boxes.  Plain glyphs (in every font) show everywhere.
@@ -128,7 +151,7 @@ def animate(
     anim = animation.FuncAnimation(fig, frame, frames=len(idx), interval=1000 / fps, blit=False)
     out.parent.mkdir(parents=True, exist_ok=True)
     frame(len(idx) // 2)
-    fig.savefig(out.with_name(f"{out.stem}-frame.png"), dpi=DPI)  # a still, for reports
+    fig.savefig(frame_path(out), dpi=DPI, metadata={"Comment": SIGNATURE})  # a still
     tmp = out.with_name(f".{out.name}.tmp{out.suffix}")
     # Animation.save draws every frame twice: after each update it calls draw_idle, which
     # a non-interactive canvas (Agg) carries out at once, and then the writer's savefig
@@ -137,15 +160,37 @@ def animate(
     fig.canvas.draw_idle = lambda *args, **kwargs: None
     try:
         if out.suffix == ".html":
-            tmp.write_text(offline_buttons(anim.to_jshtml(fps=fps, default_mode="once")))
+            page = offline_buttons(anim.to_jshtml(fps=fps, default_mode="once"))
+            tmp.write_text(f"<!-- {SIGNATURE} -->\n{page}")
         elif out.suffix == ".gif":
-            anim.save(tmp, writer=animation.PillowWriter(fps=fps), dpi=DPI)
+            anim.save(tmp, writer=_signed_gif(animation)(fps=fps), dpi=DPI)
         else:
             if not animation.writers.is_available("ffmpeg"):
                 raise ValueError(f"{out}: MP4 needs ffmpeg; write .gif or .html instead")
-            anim.save(tmp, writer=animation.FFMpegWriter(fps=fps), dpi=DPI)
+            writer = animation.FFMpegWriter(fps=fps, metadata={"comment": SIGNATURE})
+            anim.save(tmp, writer=writer, dpi=DPI)
         tmp.replace(out)
     finally:
         tmp.unlink(missing_ok=True)
         plt.close(fig)
     return out
+
+
+def _signed_gif(animation):
+    """matplotlib's Pillow writer, with :data:`SIGNATURE` as the GIF's comment."""
+
+    class SignedGif(animation.PillowWriter):
+        def finish(self):
+            if not hasattr(self, "_frames"):  # another matplotlib: its own (unsigned) file
+                return super().finish()
+            # matplotlib 3.11's PillowWriter.finish, with the comment
+            self._frames[0].save(
+                self.outfile,
+                save_all=True,
+                append_images=self._frames[1:],
+                duration=int(1000 / self.fps),
+                loop=0,
+                comment=SIGNATURE.encode(),
+            )
+
+    return SignedGif

@@ -182,9 +182,14 @@ def _is_compare_file(rel: str) -> bool:
     return rel == "compare.md" or (rel.startswith("compare_") and rel.endswith((".png", ".svg")))
 
 
-def check_animation_target(path) -> Path:
-    """Refuse an animation file name quadwind cannot write, before any work."""
-    from ..report.animate import FORMATS
+def check_animation_target(path, force: bool = False) -> Path:
+    """Refuse an animation file name quadwind cannot or must not write, before any work.
+
+    The animation and the still beside it (``NAME-frame.png``) replace files of the same
+    names only with ``force``, and only files an animation wrote (they carry its
+    signature): a user's ``my.gif`` or ``z-frame.png`` is never overwritten.
+    """
+    from ..report.animate import FORMATS, frame_path, signed
 
     if str(path) == "":
         raise ConfigError(f"--out '': an empty path; give a file ending in {', '.join(FORMATS)}")
@@ -195,6 +200,16 @@ def check_animation_target(path) -> Path:
         raise ConfigError(
             f"--out {p}: is a folder; give a file name ending in {', '.join(FORMATS)}"
         )
+    for f in (p, frame_path(p)):
+        if f.is_dir():
+            raise ConfigError(f"--out {p}: {f} is a folder; give another file name")
+        if f.exists() and not signed(f):
+            raise ConfigError(
+                f"--out {p}: {f} exists and was not written by quadwind animate; --force "
+                "replaces only an animation's own files: give another name, or move it"
+            )
+        if f.exists() and not force:
+            raise ConfigError(f"--out {p}: {f} exists; use --force to replace it")
     outdir.probe_write(outdir.nearest_dir(p), p)  # before the run is read and drawn
     if p.suffix == ".mp4":
         require("matplotlib", "plot")
@@ -231,7 +246,12 @@ def read_animation_source(d) -> tuple[dict, dict]:
 
 
 def animate_run(
-    d, path, allow_plugins: bool = False, source=None, frames: int | None = None
+    d,
+    path,
+    allow_plugins: bool = False,
+    source=None,
+    frames: int | None = None,
+    force: bool = False,
 ) -> Path:
     """Render one run folder as an animation (``.gif``, ``.html`` or ``.mp4``).
 
@@ -239,18 +259,24 @@ def animate_run(
     plug-in files it names (a plug-in run's), which run code.  ``source``: what
     :func:`read_animation_source` gave for ``d`` already (the folder is not read again).
     ``frames``: at most that many frames (2-1000), evenly spaced in time; None is the
-    animation's own count (:data:`~quadwind.report.animate.MAX_FRAMES`).
+    animation's own count (:data:`~quadwind.report.animate.MAX_FRAMES`).  ``force``
+    replaces an animation written before under that name (:func:`check_animation_target`).
+    Written into a folder of quadwind's (a run's), the two files join its marker's list.
     """
     require("matplotlib", "plot")
     from ..report.animate import MAX_FRAMES, animate
 
     frames = check_frames(MAX_FRAMES if frames is None else frames)
-    path = check_animation_target(path)
+    path = check_animation_target(path, force)
     from ..config import load as load_config
+    from ..report.animate import frame_path
     from ..sim import geometry
 
     d = Path(d)
     cols, meta = source if source is not None else read_animation_source(d)
     positions, _ = geometry(load_config(str(d / "config.toml"), allow_plugins=allow_plugins))
     title = _title(d, meta)
-    return animate(cols, np.asarray(positions), path, title, frames=frames)
+    written = animate(cols, np.asarray(positions), path, title, frames=frames)
+    # a run folder's --force (and its "files quadwind did not write") then knows them
+    outdir.add_files(written.parent, [written.name, frame_path(written).name])
+    return written
