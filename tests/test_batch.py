@@ -208,6 +208,31 @@ def test_batch_output_carries_its_provenance_and_reruns_from_it(tmp_path):
         assert np.array_equal(a.column(c).to_numpy(), b.column(c).to_numpy())
 
 
+def test_the_not_ok_line_counts_runs_that_differ_only_in_their_values_as_one_kind():
+    # a dispersed mass below zero: each run's reason names its own value, and 151 "kinds"
+    # of one run each made one 14-kB line for 300 runs
+    from quadwind.cli.commands import not_ok_summary
+
+    reasons = [f"vehicle.mass = {-v:.6g}: must be finite and > 0" for v in (64.03, 223.5, 1.0)]
+    reasons += ["position error above 1000 m", "position error above 1000 m"]
+    reasons += [f"kind {k} = 1e{k}" for k in "abcdef"]  # 6 more kinds: one line still
+    n = len(reasons)
+    m = {
+        "status": ["invalid"] * 3 + ["diverged"] * 2 + ["error"] * 6,
+        "reason": reasons,
+        "run": list(range(10, 10 + n)),
+        "diverged_at": [float("nan")] * 3 + [2.5, 1.5] + [float("nan")] * 6,
+    }
+    line = not_ok_summary(m, range(n))
+    assert line.startswith(
+        "3 invalid (vehicle.mass = -64.03: must be finite and > 0; the first in run 10); "
+        "2 diverged (position error above 1000 m; the earliest at t = 1.5000 s, in run 14); "
+    ), line
+    assert line.count("error (") == 3 and line.endswith(
+        "3 more of 3 other kinds (runs.parquet's status and reason)"
+    ), line
+
+
 def test_a_batch_whose_every_run_diverges_exits_3_and_says_when_and_why(tmp_path, capsys):
     from quadwind.cli import main
 

@@ -7,6 +7,7 @@ the outputs' meta data.
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -302,19 +303,32 @@ def batch(args, command: str) -> int:
     return EXIT_DIVERGED if len(bad) == args.runs or errored else 0
 
 
+# a number in a reason ("vehicle.mass = -64.03: must be finite and > 0"): runs that differ
+# only in their values are one kind (a dispersion that crosses a limit gave 151 kinds, one
+# 14-kB line, for 300 runs)
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+_KINDS_SHOWN = 5
+
+
 def not_ok_summary(m: dict, bad) -> str:
     """One line: how many runs ended how, and when and why the first of each kind did."""
     kinds: dict = {}
     for i in bad:
-        kinds.setdefault((str(m["status"][i]), str(m["reason"][i])), []).append(int(i))
+        key = (str(m["status"][i]), _NUMBER.sub("#", str(m["reason"][i])))
+        kinds.setdefault(key, []).append(int(i))
     parts = []
-    for (state, reason), runs in sorted(kinds.items(), key=lambda kv: -len(kv[1])):
+    ranked = sorted(kinds.items(), key=lambda kv: -len(kv[1]))
+    for (state, _), runs in ranked[:_KINDS_SHOWN]:
         if state == "diverged":
             first = min(runs, key=lambda i: m["diverged_at"][i])
             which = f"the earliest at t = {m['diverged_at'][first]:.4f} s, in run"
         else:
             first, which = runs[0], "the first in run"
-        parts.append(f"{len(runs)} {state} ({reason}; {which} {m['run'][first]})")
+        parts.append(f"{len(runs)} {state} ({m['reason'][first]}; {which} {m['run'][first]})")
+    rest = ranked[_KINDS_SHOWN:]
+    if rest:
+        n = sum(len(runs) for _, runs in rest)
+        parts.append(f"{n} more of {len(rest)} other kinds (runs.parquet's status and reason)")
     return "; ".join(parts)
 
 
