@@ -46,6 +46,12 @@ BAD = {
         ["simulation.dt", "duration"],
     ),
     "dt too large": ("hover", ["--set", "simulation.dt=0.05"], ["simulation.dt", "0.02"]),
+    # a 25-s flight logged every 30,000 steps logged t = 0 alone, and its metrics came from it
+    "log_every above the steps": (
+        "hover",
+        ["--set", "simulation.duration=25", "--set", "simulation.log_every=30000"],
+        ["simulation.log_every = 30000", "25,000 steps", "allowed: 1 to 25000"],
+    ),
     "toml syntax": ("[vehicle\nmass = 100.0\n", [], ["not valid TOML"]),
     "set unknown key": ("hover", ["--set", "vehicle.nope=1"], ["vehicle.nope"]),
     "set without =": ("hover", ["--set", "vehicle.mass"], ["vehicle.mass", "section.key=value"]),

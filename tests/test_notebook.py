@@ -38,6 +38,7 @@ def test_repr_names_status_time_and_headline(res, ok_res):
     assert f"diverged at t = {res.status.time:.4f} s" in text
     assert f"simulated: {res.simulated_time:.2f} s" in text
     assert res.simulated_time < 3.0  # the time flown, not the time asked for
+    assert res.simulated_time == res.status.time  # where the guard stopped it
     m = ok_res.metrics()
     assert f"rms_pos_after20: {m['rms_pos_after20']:.4g} m" in repr(ok_res)
     assert f"peak_rotor: {m['peak_rotor']:.4g} rad/s" in repr(ok_res)
@@ -237,3 +238,12 @@ def test_plot_leaves_the_users_backend_figures_and_style_as_they_were(ok_res):
     finally:
         plt.close("all")
         plt.switch_backend(backend)
+
+
+def test_the_time_flown_is_the_duration_when_the_last_row_comes_before_the_end():
+    # rows every 300 steps of a 2.5-s flight end at 2.4 s: the headline said 2.40 s flown
+    res = quadwind.simulate(
+        quadwind.load("paper-s1", ["simulation.duration=2.5", "simulation.log_every=300"])
+    )
+    assert res.status.ok and res["t"][-1] == pytest.approx(2.4)
+    assert res.simulated_time == 2.5 and "simulated: 2.50 s" in repr(res)

@@ -557,7 +557,14 @@ class Result:
 
     @property
     def simulated_time(self) -> float:
-        """Seconds flown: the last logged time (a diverged run stops early)."""
+        """Seconds flown: the duration, the time a guard stopped a diverged run, or (an
+        error) the last logged time.  Not the last row's time for every run: with
+        ``log_every`` N the last row may come before the end (a 25-s flight logged every
+        3,000 steps said "simulated: 24.00 s")."""
+        if self.status.ok:
+            return float(self.config.simulation.duration)
+        if self.status.state == "diverged" and math.isfinite(self.status.time):
+            return float(self.status.time)
         return float(self.data[-1, 0]) if len(self) else 0.0
 
     @property

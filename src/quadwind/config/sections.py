@@ -221,6 +221,13 @@ class SimulationConfig:
             raise ConfigError(
                 f"simulation.duration / dt = {round(n)} steps: at most 50,000,000 are allowed"
             )
+        if self.log_every > round(n):
+            # only the row of t = 0 was logged, and every metric came from it, exit 0
+            raise ConfigError(
+                f"simulation.log_every = {self.log_every}: more than the flight's {round(n):,} "
+                f"steps (simulation.duration / dt), which would log only t = 0; allowed: 1 to "
+                f"{round(n)}"
+            )
 
     @property
     def n_steps(self) -> int:
