@@ -38,6 +38,12 @@ def write(tmp_path, name, text):
 BAD = {
     "unknown key": ("[vehicle]\nmass = 100.0\nwingspan = 2.0\n", [], ["vehicle.wingspan"]),
     "unknown section": ("[propeller]\nblades = 3\n", [], ["[propeller]"]),
+    # it said "unknown section [duration]"
+    "key outside a section": (
+        "duration = 2.0\n",
+        [],
+        ["duration = 2.0: a key outside any section", "[simulation] duration"],
+    ),
     "negative mass": ("hover", ["--set", "vehicle.mass=-5"], ["vehicle.mass", "-5"]),
     "negative dt": ("hover", ["--set", "simulation.dt=-0.001"], ["simulation.dt"]),
     "dt above duration": (
@@ -309,3 +315,12 @@ def test_same_seed_same_numbers_other_seed_other_numbers():
     assert a.tobytes() == b.tobytes()
     c = simulate(cfg, seed=4).data
     assert a.shape == c.shape and not np.array_equal(a, c)
+
+
+def test_version_prints_the_packages_version(capsys):
+    # `quadwind --version` was "the following arguments are required: command", exit 2
+    from quadwind.version import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out == f"quadwind {__version__}\n"

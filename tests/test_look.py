@@ -284,6 +284,9 @@ def test_animate_never_replaces_a_file_it_did_not_write(runs, tmp_path, capsys):
             assert err.count("\n") == 1 and f"{user} exists and was not written" in err, err
     assert mine.read_bytes() == b"GIF89a mine" and still.read_bytes() == b"mine"
     assert not (tmp_path / "z.gif").exists() and not (tmp_path / "my-frame.png").exists()
+    from quadwind.runs.look import check_animation_target
+
+    assert check_animation_target(tmp_path / "A.GIF") == tmp_path / "A.GIF"  # was refused
 
 
 def test_a_runs_own_figures_and_animation_go_with_its_force(runs, tmp_path, capsys):

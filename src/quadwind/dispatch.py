@@ -278,7 +278,9 @@ def compile_guard(fn, args=None):
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
-COMPILING = "compiling flight kernels (one time, about 30 s)"
+# once per model combination (controller, path, wind, turbulence, vehicle, events), and then
+# cached: 20-30 s of CPU each on the development VM, longer while the cores are shared
+COMPILING = "compiling flight kernels (once for this combination of models, 30-60 s)"
 _announced: set = set()
 _announce_lock = threading.Lock()
 

@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="quadwind",
         description="Multirotor flight in realistic wind (Bae & Kang 2025 reproduction).",
     )
+    from ..version import __version__
+
+    ap.add_argument("--version", action="version", version=f"quadwind {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="fly one scenario and write its time series")

@@ -341,6 +341,15 @@ def from_dict(data: dict) -> Config:
             kwargs[sec] = build_section(sec, CORE[sec], val)
         elif sec in tables:
             given[sec] = val
+        elif not isinstance(val, dict):  # `duration = 2` above every table: not a section
+            homes = [
+                t for t, cls in CORE.items() if sec in {f.name for f in dataclasses.fields(cls)}
+            ]
+            raise ConfigError(
+                f"{sec} = {val!r}: a key outside any section; put it under its table"
+                + (f", e.g. [{homes[0]}] {sec} = ..." if homes else "")
+                + f" (sections: {', '.join(CORE)})"
+            )
         else:
             raise ConfigError(
                 f"unknown section [{sec}]; valid sections: {', '.join([*CORE, *tables])}, "

@@ -90,7 +90,7 @@ def animate(
     """Render the run ``ts`` (columns) with rotor positions ``rotors`` (n x 3, body, m);
     at most ``frames`` frames, evenly spaced in time."""
     out = Path(out)
-    if out.suffix not in FORMATS:
+    if out.suffix.lower() not in FORMATS:
         raise ValueError(f"{out}: the animation is written as {', '.join(FORMATS)}")
     plt = _plt()
     from matplotlib import animation
@@ -159,10 +159,10 @@ def animate(
     # (this figure is never shown): half the time, the same frames
     fig.canvas.draw_idle = lambda *args, **kwargs: None
     try:
-        if out.suffix == ".html":
+        if out.suffix.lower() == ".html":
             page = offline_buttons(anim.to_jshtml(fps=fps, default_mode="once"))
             tmp.write_text(f"<!-- {SIGNATURE} -->\n{page}")
-        elif out.suffix == ".gif":
+        elif out.suffix.lower() == ".gif":
             anim.save(tmp, writer=_signed_gif(animation)(fps=fps), dpi=DPI)
         else:
             if not animation.writers.is_available("ffmpeg"):

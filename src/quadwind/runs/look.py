@@ -194,7 +194,7 @@ def check_animation_target(path, force: bool = False) -> Path:
     if str(path) == "":
         raise ConfigError(f"--out '': an empty path; give a file ending in {', '.join(FORMATS)}")
     p = Path(path)
-    if p.suffix not in FORMATS:
+    if p.suffix.lower() not in FORMATS:  # a.GIF is a GIF
         raise ConfigError(f"--out {p}: allowed: a file ending in {', '.join(FORMATS)}")
     if p.exists() and p.is_dir():
         raise ConfigError(
@@ -211,7 +211,7 @@ def check_animation_target(path, force: bool = False) -> Path:
         if f.exists() and not force:
             raise ConfigError(f"--out {p}: {f} exists; use --force to replace it")
     outdir.probe_write(outdir.nearest_dir(p), p)  # before the run is read and drawn
-    if p.suffix == ".mp4":
+    if p.suffix.lower() == ".mp4":
         require("matplotlib", "plot")
         from matplotlib import animation
 
