@@ -85,6 +85,18 @@ def test_plot_refuses_a_folder_that_is_neither(tmp_path, capsys):
     (tmp_path / "x").mkdir()
     assert main(["plot", str(tmp_path / "x")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    # a batch's folder was told to "run 'quadwind reproduce --out DIR' first", a file that
+    # it was "no such folder"
+    batch, afile = tmp_path / "b", tmp_path / "f"
+    assert (
+        main(["batch", "hover", "--runs", "1", *SHORT, "--out", str(batch), "--no-progress"]) == 0
+    )
+    afile.write_text("")
+    capsys.readouterr()
+    for d, says in ((batch, "a batch folder (runs.parquet"), (afile, "a file, not a folder")):
+        assert main(["plot", str(d)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and says in err and "reproduce --out" not in err, err
 
 
 def test_compare_overlays_runs_and_tabulates_their_metrics(runs, capsys):

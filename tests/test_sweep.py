@@ -311,6 +311,13 @@ BAD = {
 }
 
 
+def test_a_folder_given_as_the_study_is_named_a_folder(tmp_path):
+    # it was "no such study file", of a folder that exists
+    (tmp_path / "s.toml").mkdir()
+    with pytest.raises(ConfigError, match=r"s\.toml: a folder, not a study file"):
+        sweep.load_study(str(tmp_path / "s.toml"))
+
+
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_bad_study_fails_before_work(case, tmp_path, capsys):
     old, new, needle = BAD[case]

@@ -149,8 +149,28 @@ def plot(args, command: str) -> int:
     from ..runs.look import is_run_dir, plot_run
 
     d = Path(args.dir)
+    if d.exists() and not d.is_dir():
+        raise ConfigError(f"{d}: a file, not a folder; give a run folder or a reproduce folder")
     if not d.is_dir():
         raise ConfigError(f"{d}: no such folder (a run folder or a reproduce folder)")
+    if not is_run_dir(d) and not (d / "metrics.csv").is_file():
+        # it said "no metrics.csv; run 'quadwind reproduce --out DIR' first" of a batch
+        from .. import outdir
+
+        kind = (outdir.marker_data(d) or {}).get("kind")
+        what = (
+            "a batch folder (runs.parquet: quadwind.read reads it)"
+            if (d / "runs.parquet").is_file()
+            else "a wind folder (wind.parquet)"
+            if (d / "wind.parquet").is_file()
+            else f"a quadwind {kind} folder"
+            if kind
+            else "neither a run nor a reproduce folder"
+        )
+        raise ConfigError(
+            f"{d}: {what}; plot draws a run folder (timeseries.parquet) or a reproduce "
+            "folder (metrics.csv)"
+        )
     if is_run_dir(d):
         figs = plot_run(d, args.out)
         where = args.out or d / "figures"

@@ -123,6 +123,8 @@ def builtin_study_names() -> list[str]:
 def _read_study(source: str) -> tuple[dict, Path | None]:
     p = Path(source)
     if p.suffix == ".toml" or p.exists():
+        if p.is_dir():
+            raise ConfigError(f"{source}: a folder, not a study file (STUDY.toml or a built-in id)")
         if not p.is_file():
             raise ConfigError(f"{source}: no such study file")
         text, here = read_text(p), p.parent
