@@ -58,6 +58,12 @@ BAD = {
         ["--set", "simulation.duration=25", "--set", "simulation.log_every=30000"],
         ["simulation.log_every = 30000", "25,000 steps", "allowed: 1 to 25000"],
     ),
+    # flown, and diverged at the first step (1e308: "state became non-finite")
+    "wind speed above 150 m/s": (
+        "paper-s1",
+        ["--set", "wind.speed=1e6"],
+        ["wind.speed[0]: the speed reaches 1e+06 m/s", "allowed: at most 150 m/s"],
+    ),
     "toml syntax": ("[vehicle\nmass = 100.0\n", [], ["not valid TOML"]),
     "set unknown key": ("hover", ["--set", "vehicle.nope=1"], ["vehicle.nope"]),
     "set without =": ("hover", ["--set", "vehicle.mass"], ["vehicle.mass", "section.key=value"]),

@@ -93,7 +93,7 @@ class Config:
                     f"simulation.duration = {dur} s; extend the last piece (until = inf is allowed)"
                 )
         if self.wind.enabled:
-            _check_schedule_nonneg(self.wind.speed, dur)
+            _check_schedule_nonneg(self.wind.speed, dur, self.wind.speed_factor)
         rate = self.controller.rate
         if rate > 0:
             steps = 1.0 / (rate * self.simulation.dt)
@@ -144,7 +144,12 @@ class Config:
         return from_dict(data)
 
 
-def _check_schedule_nonneg(pieces, dur):
+#: The fastest mean wind a run may fly, m/s: above the strongest surface gust on record
+#: (113 m/s, Barrow Island, 1996).  wind.speed = 1e6 was flown, and diverged at the first step.
+MAX_WIND_SPEED = 150.0
+
+
+def _check_schedule_nonneg(pieces, dur, factor=1.0):
     t0 = 0.0
     for i, pc in enumerate(pieces):
         t1 = pc.until if math.isfinite(pc.until) else max(dur, t0)
@@ -155,6 +160,12 @@ def _check_schedule_nonneg(pieces, dur):
             raise ConfigError(
                 f"wind.speed[{i}]: the speed goes negative ({min(v0, v1):g} m/s) between "
                 f"t = {t0:g} and {t1:g} s; wind speeds must be >= 0"
+            )
+        if max(v0, v1) * factor > MAX_WIND_SPEED:
+            scaled = f" x wind.speed_factor {factor:g}" if factor != 1.0 else ""
+            raise ConfigError(
+                f"wind.speed[{i}]: the speed reaches {max(v0, v1):g} m/s{scaled} between "
+                f"t = {t0:g} and {t1:g} s; allowed: at most {MAX_WIND_SPEED:g} m/s"
             )
         t0 = pc.until
 
