@@ -206,3 +206,26 @@ def test_a_plugin_raising_in_flight_stops_the_tuning_in_one_line(
     assert err.count("\n") == 1 and "Traceback" not in err
     assert "tune: run 1 stopped by an error after t = 0.0490 s: plug-in p.py:" in err
     assert not (tmp_path / "t" / "best.toml").exists()
+
+
+def test_the_command_says_when_the_defaults_beat_the_best_trial_on_held_out_runs(
+    tmp_path, capsys, monkeypatch
+):
+    # best.toml was written with no word that its gains scored worse than the defaults
+    from quadwind.cli import main
+
+    def printed(best: float, default: float) -> str:
+        held = [
+            {"score": x, "n_ok": 8, "n": 8, "median_rms_pos_after20": 1.0} for x in (best, default)
+        ]
+        summary = {"n_trials": 2, "best_trial": 1, "train_score": 1.5, "best_params": {"k": 1.0}}
+        summary.update(heldout_best=held[0], heldout_default=held[1])
+        monkeypatch.setattr(tune_mod, "tune", lambda *a, **k: summary)
+        args = ["tune", "paper-s1", "--controller", "pd", "--trials", "2", "--seeds", "3"]
+        assert main([*args, "--out", str(tmp_path / "t"), "--no-progress"]) == 0
+        return capsys.readouterr().out
+
+    worse = printed(2.163, 2.005)
+    assert "the default gains score better on the held-out runs (2.005 < 2.163)" in worse
+    assert "fits its 3 training seeds" in worse
+    assert "the default gains score better" not in printed(1.9, 2.005)

@@ -279,6 +279,14 @@ def tune(args, command: str) -> int:
                 f"  held-out {label}: score {h['score']:.4g}, {h['n_ok']}/{h['n']} ok, "
                 f"median rms_pos_after20 {h['median_rms_pos_after20']:.4g} m"
             )
+    best, default = summary.get("heldout_best"), summary.get("heldout_default")
+    if best and default and best["score"] > default["score"]:
+        # best.toml was written all the same, and looked like the result to adopt
+        print(
+            f"  the default gains score better on the held-out runs ({default['score']:.4g} "
+            f"< {best['score']:.4g}): the best trial fits its {spec.seeds} training seeds, "
+            "not the wind; keep the defaults, or tune again with more --seeds"
+        )
     return 0
 
 
