@@ -69,6 +69,8 @@ BAD = {
     "set without =": ("hover", ["--set", "vehicle.mass"], ["vehicle.mass", "section.key=value"]),
     "set unknown section": ("hover", ["--set", "nosuch.key=1"], ["[nosuch]"]),
     "unknown builtin": ("paper-s9", [], ["paper-s9"]),
+    # it said "nosuch.toml: no such file", not which file's base named it
+    "missing base": ('base = "nosuch.toml"\n', [], ["bad.toml: base = 'nosuch.toml': ", "no such"]),
     "missing file": ("does-not-exist.toml", [], ["does-not-exist.toml"]),
 }
 

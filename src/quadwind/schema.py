@@ -220,7 +220,8 @@ def coerce(section: str, key: str, f: dataclasses.Field, value: Any):
         if not isinstance(value, list | tuple) or any(
             isinstance(x, bool) or not isinstance(x, numbers.Real) for x in value
         ):
-            raise ConfigError(f"{name} = {value!r}: must be a list of numbers")
+            what = "a number or [x, y, z]" if kind == "gain" else "a list of numbers"
+            raise ConfigError(f"{name} = {value!r}: must be {what}")
         n = f.metadata.get("n") or (3 if kind == "gain" else None)
         if n is not None and len(value) != n:
             what = "a number or " if kind == "gain" else ""

@@ -105,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="reproduce the paper: runs, figures, metrics, report")
     p.add_argument("--out", default="quadwind-reproduce", help="output directory")
-    p.add_argument("--quick", action="store_true", help="reduced version for CI (< 1 min)")
+    p.add_argument("--quick", action="store_true", help="reduced version for CI (a few minutes)")
     p.add_argument("--force", action="store_true", help="replace an existing report")
     p.add_argument("--jobs", type=int, default=0, help="parallel runs (0 = all cores)")
     p.add_argument("--seed", type=int, default=1, help="default seed of the headline runs")

@@ -93,7 +93,12 @@ def load_data(source: str, _depth: int = 0) -> dict:
         bpath = base
         if here is not None and base.endswith(".toml") and not Path(base).is_absolute():
             bpath = str(here / base)
-        merged = load_data(bpath, _depth + 1)
+        try:
+            merged = load_data(bpath, _depth + 1)
+        except ConfigError as exc:  # "nosuch.toml: no such file" did not say who named it
+            if "'base' chain is deeper" in str(exc):  # a cycle: said once, not 8 times
+                raise
+            raise ConfigError(f"{source}: base = {base!r}: {exc}") from None
         files = merged.get("plugins", {}).get("files", []) + data.get("plugins", {}).get(
             "files", []
         )
