@@ -168,6 +168,17 @@ def _start_long_sweep(tmp_path, workers: int) -> subprocess.Popen:
     )
 
 
+def test_quadwind_read_reads_a_sweeps_results_with_their_units(small_sweep):
+    # the README's "any table quadwind wrote": a sweep's folder was "no table here"
+    _, out, _ = small_sweep
+    want = sweep.read_results(out).to_pandas()
+    for d in (out, out / "results"):
+        df = quadwind.read(d)
+        assert df[["point", "run"]].values.tolist() == want[["point", "run"]].values.tolist()
+        assert df["final_pos_err"].equals(want["final_pos_err"])
+        assert df.attrs["units"]["final_pos_err"] == "m" == quadwind.units(d)["final_pos_err"]
+
+
 def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):
     # a terminal's Ctrl-C reaches the whole process group: the client and its workers
     out = tmp_path / "out"

@@ -1,7 +1,8 @@
 """``quadwind.read``: any table quadwind writes, as a DataFrame with its units.
 
 A run's ``timeseries.parquet``, a batch's ``runs.parquet``, a reproduction's
-``metrics.parquet``, a wind file's ``wind.parquet`` (or their CSV forms) become a pandas
+``metrics.parquet``, a wind file's ``wind.parquet`` (or their CSV forms), a sweep's
+``results/`` (its chunks as one table, by point and run) become a pandas
 (or polars) DataFrame; the units come from the Parquet field metadata (or a CSV's
 ``columns.json`` sidecar, or the metric definitions for ``metrics.csv``).
 """
@@ -18,6 +19,8 @@ from .schema import ConfigError
 #: what a folder is read as, first match wins
 FOLDER_TABLES = ("timeseries.parquet", "runs.parquet", "metrics.parquet", "wind.parquet")
 FOLDER_TABLES += ("timeseries.csv", "metrics.csv")
+#: a sweep's chunk files in its results/ (quadwind.runs.sweep writes them)
+SWEEP_CHUNKS = "p*.parquet"
 
 
 def find_table(path) -> Path:
@@ -27,7 +30,13 @@ def find_table(path) -> Path:
         for name in FOLDER_TABLES:
             if (p / name).is_file():
                 return p / name
-        raise ConfigError(f"read: {p}: no table here (looked for {', '.join(FOLDER_TABLES)})")
+        for results in (p / "results", p):  # a sweep's folder, or its results/
+            if results.is_dir() and any(results.glob(SWEEP_CHUNKS)):
+                return results
+        raise ConfigError(
+            f"read: {p}: no table here (looked for {', '.join(FOLDER_TABLES)}, and a sweep's "
+            "results/)"
+        )
     if not p.is_file():
         raise ConfigError(f"read: {p}: no such file or folder")
     if p.suffix not in (".parquet", ".csv"):
@@ -53,17 +62,35 @@ def _parquet_units(schema) -> tuple[dict, dict]:
     return units, extra
 
 
+def _metric_units(names) -> dict:
+    # a sweep's chunks and metrics.csv carry no units of their own: their columns are metrics
+    return {n: METRIC_UNITS[n] for n in names if n in METRIC_UNITS}
+
+
 def _csv_units(p: Path, names) -> dict:
     side = p.with_name("columns.json")
     if side.is_file():
         return json.loads(side.read_text())
     if p.name.startswith("metrics"):
-        return {n: METRIC_UNITS[n] for n in names if n in METRIC_UNITS}
+        return _metric_units(names)
     return {}
+
+
+def _sweep_table(d: Path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.concat_tables([pq.read_table(f) for f in sorted(d.glob(SWEEP_CHUNKS))])
+    return table.sort_by([("point", "ascending"), ("run", "ascending")])
 
 
 def _load(p: Path, backend: str):
     lib = require(backend)
+    if p.is_dir():
+        table = _sweep_table(p)
+        units, extra = _parquet_units(table.schema)
+        units = {**_metric_units(table.column_names), **units}
+        return (table.to_pandas() if backend == "pandas" else lib.from_arrow(table)), units, extra
     if p.suffix == ".parquet":
         import pyarrow.parquet as pq
 
@@ -77,6 +104,11 @@ def _load(p: Path, backend: str):
 def units(path) -> dict:
     """``{column: unit}`` of a table quadwind wrote (the polars companion of :func:`read`)."""
     p = find_table(path)
+    if p.is_dir():  # a sweep's chunks: one schema
+        import pyarrow.parquet as pq
+
+        schema = pq.read_schema(min(p.glob(SWEEP_CHUNKS)))
+        return {**_metric_units(schema.names), **_parquet_units(schema)[0]}
     if p.suffix == ".parquet":
         import pyarrow.parquet as pq
 
@@ -92,7 +124,8 @@ def read(path, backend: str = "pandas"):
     Parameters
     ----------
     path : str or Path
-        A ``.parquet`` or ``.csv`` file, or a folder (a run's, a batch's, a reproduction's).
+        A ``.parquet`` or ``.csv`` file, or a folder (a run's, a batch's, a reproduction's,
+        a sweep's or its ``results/``).
     backend : {"pandas", "polars"}
         pandas: ``df.attrs["units"]`` maps column -> unit, and ``df.attrs`` holds the file's
         other metadata (source; a run's seed and status, as ``Result.to_pandas`` gives them,
