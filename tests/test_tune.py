@@ -96,6 +96,16 @@ def test_resume_continues_without_flying_finished_trials_again(base, tmp_path):
     assert rerun and rerun[0].params["eta_p"] == cut.params["eta_p"]
 
 
+def test_a_resumed_study_does_not_propose_the_first_sessions_points_again(base, tmp_path):
+    # its sampler, seeded as the first session's, flew trial 1's gains again as trial 2
+    out = tmp_path / "r"
+    tune_mod.tune(base, spec(trials=2, heldout=0, seeds=1), out)
+    tune_mod.tune(base, spec(trials=3, heldout=0, seeds=1), out, resume=True)
+    st = optuna.load_study(study_name=tune_mod.STUDY, storage=f"sqlite:///{out / 'optuna.db'}")
+    first, resumed = st.trials[1].params, st.trials[2].params
+    assert first.keys() == resumed.keys() and all(first[k] != resumed[k] for k in first)
+
+
 def test_a_used_folder_is_refused_without_resume(base, tmp_path):
     (tmp_path / "mine.txt").write_text("not ours\n")
     with pytest.raises(quadwind.ConfigError, match="exists and is not empty"):

@@ -24,8 +24,9 @@ Resuming
     The study lives in Optuna's SQLite storage ``DIR/optuna.db``; ``--resume`` continues
     it up to ``--trials`` finished trials.  A trial cut off by a kill is marked failed and
     its point is flown again first; finished trials are never flown again.  The sampler
-    state is not stored, so a resumed study proposes other points than an uninterrupted
-    one would (each finished trial's score is exact either way).
+    state is not stored: a resumed study's sampler is seeded by ``--seed`` and the number
+    of trials so far, so it proposes other points than an uninterrupted one would, and not
+    the first session's again (each finished trial's score is exact either way).
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from ..config import Config, ConfigError, dumps_toml, with_values
 from ..metrics import METRIC_COLUMNS, window_start
@@ -256,13 +259,21 @@ def run_study(base: Config, spec: TuneSpec, out: Path, progress=None, threads: i
     optuna = require("optuna", "tune")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     space = search_space(base, spec.space)
-    if spec.sampler == "tpe":
-        sampler = optuna.samplers.TPESampler(seed=spec.seed, n_startup_trials=min(10, spec.trials))
-    else:
-        sampler = optuna.samplers.RandomSampler(seed=spec.seed)
+
+    def sampler(seed):
+        if spec.sampler == "tpe":
+            return optuna.samplers.TPESampler(seed=seed, n_startup_trials=min(10, spec.trials))
+        return optuna.samplers.RandomSampler(seed=seed)
+
     study = optuna.create_study(
-        study_name=STUDY, storage=_storage(out), sampler=sampler, load_if_exists=True
+        study_name=STUDY, storage=_storage(out), sampler=sampler(spec.seed), load_if_exists=True
     )
+    if study.trials:
+        # resumed: a sampler seeded as the first session's proposed that session's points
+        # again (trial 3 flew trial 1's gains to the last digit); one seeded by the seed and
+        # the trials so far goes on elsewhere, and the same resume proposes the same points
+        seed = np.random.SeedSequence([spec.seed, len(study.trials)]).generate_state(1)[0]
+        study.sampler = sampler(int(seed))
     _recover(study, optuna)
     table = base.selected("controller").table
     if not study.trials:
