@@ -78,7 +78,7 @@ def test_resume_continues_without_flying_finished_trials_again(base, tmp_path):
     cut = st.ask()
     cut.suggest_float("eta_p", 0.05, 20.0, log=True)
     # resume must say the settings differ when they do, and write nothing
-    with pytest.raises(quadwind.ConfigError, match="other settings"):
+    with pytest.raises(quadwind.ConfigError, match=r"other settings \(seeds 2, now 3\)"):
         tune_mod.tune(base, spec(trials=3, heldout=0, seeds=3), out, resume=True)
     assert sorted(p.name for p in out.iterdir()) == sorted(n for n in before_files)
     with pytest.raises(quadwind.ConfigError, match="other settings"):

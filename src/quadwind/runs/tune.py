@@ -390,7 +390,13 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
         # more (or fewer) trials is what resuming is for; anything else is another study
         diff = sorted(k for k in new if k != "trials" and old.get(k) != new[k])
         if diff:
-            raise ConfigError(f"--resume: {out} was tuned with other settings ({', '.join(diff)})")
+
+            def short(v):
+                text = repr(v)
+                return text if len(text) <= 60 else text[:57] + "..."
+
+            was = "; ".join(f"{k} {short(old.get(k))}, now {short(new[k])}" for k in diff)
+            raise ConfigError(f"--resume: {out} was tuned with other settings ({was})")
     elif out.is_dir() and any(out.iterdir()):
         raise ConfigError(
             f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
