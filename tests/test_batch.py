@@ -152,6 +152,9 @@ def test_batch_cli_writes_runs_parquet(tmp_path, capsys):
     bad = tmp_path / "bad"
     assert main(["batch", "paper-s1", "--runs", "0", "--out", str(bad)]) == 2
     assert not bad.exists()
+    # --keep-every without --keep-timeseries was accepted, and kept nothing
+    assert main(["batch", "paper-s1", "--runs", "2", "--keep-every", "5", "--out", str(bad)]) == 2
+    assert not bad.exists()
 
 
 @pytest.mark.parametrize("kind", ["rsmc"])

@@ -332,3 +332,12 @@ def test_version_prints_the_packages_version(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
     assert exc.value.code == 0 and capsys.readouterr().out == f"quadwind {__version__}\n"
+
+
+def test_list_takes_no_name(capsys):
+    # 'scenario list extra' listed the scenarios and exited 0
+    for family in ("scenario", "vehicle"):
+        assert main([family, "list", "extra"]) == 2
+        assert capsys.readouterr().err == (
+            f"quadwind: error: {family} list extra: list takes no name ({family} show NAME)\n"
+        )

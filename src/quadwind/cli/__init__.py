@@ -163,7 +163,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--threads", type=int, default=0, help="0 = all cores")
     p.add_argument("--keep-timeseries", action="store_true")
-    p.add_argument("--keep-every", type=int, default=100, help="decimation of kept series")
+    p.add_argument(
+        "--keep-every",
+        type=int,
+        default=None,
+        help="decimation of kept series (with --keep-timeseries; default 100)",
+    )
     p.add_argument("--force", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=commands.batch)

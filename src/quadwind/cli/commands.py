@@ -71,6 +71,8 @@ def run(args, command: str) -> int:
 def scenario(args, command: str) -> int:
     from ..config import builtin_names, builtin_text, load
 
+    if args.action == "list" and args.name:
+        raise ConfigError(f"scenario list {args.name}: list takes no name (scenario show NAME)")
     if args.action == "list":
         for name in builtin_names():
             cfg = load(name)
@@ -224,6 +226,8 @@ def animate(args, command: str) -> int:
 def vehicle(args, command: str) -> int:
     from ..config.presets import preset_description, preset_names, preset_text
 
+    if args.action == "list" and args.name:
+        raise ConfigError(f"vehicle list {args.name}: list takes no name (vehicle show NAME)")
     if args.action == "list":
         for name in preset_names():
             print(f"{name:14s} {preset_description(name)}")
@@ -300,6 +304,10 @@ def batch(args, command: str) -> int:
         raise ConfigError(f"--runs {args.runs}: must be >= 1")
     if args.threads < 0:
         raise ConfigError(f"--threads {args.threads}: must be >= 0")
+    if args.keep_every is not None and not args.keep_timeseries:
+        # it was accepted and did nothing: no series is kept without --keep-timeseries
+        raise ConfigError(f"--keep-every {args.keep_every}: only with --keep-timeseries")
+    args.keep_every = 100 if args.keep_every is None else args.keep_every
     if args.keep_every < 1:
         raise ConfigError(f"--keep-every {args.keep_every}: must be >= 1")
     from ..output import check_out
