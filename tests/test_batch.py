@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -152,6 +153,21 @@ def test_batch_cli_writes_runs_parquet(tmp_path, capsys):
     bad = tmp_path / "bad"
     assert main(["batch", "paper-s1", "--runs", "0", "--out", str(bad)]) == 2
     assert not bad.exists()
+    # a flight of fewer than 100 logged rows kept every 100th (t = 0 alone), and its kept
+    # config (log_every 100) was refused after the flights; an explicit --keep-every
+    # above the rows is refused before them
+    short = ["--set", "simulation.duration=0.05", "--keep-timeseries", "--no-progress"]
+    assert main(["batch", "paper-s1", "--runs", "2", *short, "--out", str(bad)]) == 0
+    kept = pq.read_table(bad / "timeseries" / "run_000001" / "timeseries.parquet")
+    t = kept.column("t").to_numpy()
+    assert t.tolist() == [0.0, 0.05]  # keep_every 50: the first row and the last
+    over = tmp_path / "over"
+    assert (
+        main(["batch", "paper-s1", "--runs", "2", *short, "--keep-every", "51", "--out", str(over)])
+        == 2
+    )
+    assert not over.exists() and "allowed: 1 to 50" in capsys.readouterr().err
+    shutil.rmtree(bad)
     # --keep-every without --keep-timeseries was accepted, and kept nothing
     assert main(["batch", "paper-s1", "--runs", "2", "--keep-every", "5", "--out", str(bad)]) == 2
     assert not bad.exists()

@@ -312,6 +312,16 @@ def test_a_runs_own_figures_and_animation_go_with_its_force(runs, tmp_path, caps
     rerun = ["run", "paper-s1", *SHORT, "--out", str(run), "--quiet", "--force"]
     assert main(rerun) == 0
     assert not (run / "a.gif").exists() and not (run / "figures").exists()
+    # a user's file in the figures' folder is the user's: plot keeps it, and so must --force
+    assert main(["plot", str(run)]) == 0
+    (run / "figures" / "notes.txt").write_text("mine")
+    assert main(["plot", str(run)]) == 0
+    capsys.readouterr()
+    assert main(rerun) == 2
+    assert "(figures/notes.txt)" in capsys.readouterr().err
+    assert (run / "figures" / "notes.txt").read_text() == "mine"
+    (run / "figures" / "notes.txt").unlink()
+    assert main(rerun) == 0
     capsys.readouterr()
     for name in ("notes.txt", "sub/b", "sub/c", "sub/d"):  # a user's files stop it
         (run / name).parent.mkdir(exist_ok=True)

@@ -82,19 +82,36 @@ def is_ours(path: Path) -> bool:
 def foreign_files(path: Path) -> list[str]:
     """Files in our directory ``path`` that its marker does not list (a user's additions).
 
-    Files in a subdirectory with a marker of its own are ours: ``quadwind plot RUN`` writes
-    ``RUN/figures``, which a ``run --force`` of that folder called "files quadwind did not
-    write".
+    A subdirectory with a marker of its own answers for the files in it (recursively):
+    ``quadwind plot RUN`` writes ``RUN/figures``, whose figures a ``run --force`` of that
+    folder called "files quadwind did not write", while a user's file in it stays foreign.
     """
+    path = Path(path)
     data = marker_data(path)
     if data is None:
         return []
     ours = set(data.get("files", [])) | {MARKER}
-    return sorted(
-        rel
-        for rel in (str(p.relative_to(path)) for p in Path(path).rglob("*") if not p.is_dir())
-        if rel not in ours and not _in_marked_subdir(Path(path), rel)
-    )
+    out, subs = [], set()
+    for p in path.rglob("*"):
+        rel = str(p.relative_to(path))
+        if p.is_dir() or rel in ours:
+            continue
+        parts = Path(rel).parts[:-1]
+        marked = next(
+            (
+                i + 1
+                for i in range(len(parts))
+                if (path.joinpath(*parts[: i + 1]) / MARKER).is_file()
+            ),
+            None,
+        )
+        if marked is None:
+            out.append(rel)
+        else:
+            subs.add(Path(*parts[:marked]))
+    for sub in subs:  # the first marked folder on the way decides, by its own list
+        out += [str(sub / rel) for rel in foreign_files(path / sub)]
+    return sorted(out)
 
 
 def add_files(path: Path, names) -> None:

@@ -167,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--keep-every",
         type=int,
         default=None,
-        help="decimation of kept series (with --keep-timeseries; default 100)",
+        help="decimation of kept series (with --keep-timeseries; default 100, fewer if short)",
     )
     p.add_argument("--force", action="store_true")
     p.add_argument("--no-progress", action="store_true")

@@ -307,12 +307,14 @@ def batch(args, command: str) -> int:
     if args.keep_every is not None and not args.keep_timeseries:
         # it was accepted and did nothing: no series is kept without --keep-timeseries
         raise ConfigError(f"--keep-every {args.keep_every}: only with --keep-timeseries")
-    args.keep_every = 100 if args.keep_every is None else args.keep_every
-    if args.keep_every < 1:
+    if args.keep_every is not None and args.keep_every < 1:
         raise ConfigError(f"--keep-every {args.keep_every}: must be >= 1")
     from ..output import check_out
 
     cfg = load_config(args)
+    if args.keep_every is None:  # 100, or every row of a flight shorter than 100 rows
+        sim = cfg.simulation
+        args.keep_every = max(1, min(100, sim.n_steps // sim.log_every))
     check_out(args.out, args.force)
     bar = Progress(args.runs, "runs", enabled=not args.no_progress)
     res = simulate_batch(

@@ -198,6 +198,14 @@ def simulate_batch(
         raise ConfigError(f"threads = {threads}: must be >= 0 (0 = all cores)")
     if keep_every < 1:
         raise ConfigError(f"keep_every = {keep_every}: must be >= 1")
+    logged = config.simulation.n_steps // config.simulation.log_every  # rows after t = 0
+    if keep_timeseries and keep_every > logged:
+        # the kept series would be the row of t = 0 alone (and its config's log_every
+        # more than the flight's steps, which the config refuses after the flights)
+        raise ConfigError(
+            f"keep_every = {keep_every}: more than the {logged:,} rows each run logs after "
+            f"t = 0 (simulation.duration / dt / log_every); allowed: 1 to {logged}"
+        )
     if start < 0:
         raise ConfigError(f"start = {start}: must be >= 0")
     seed = config.simulation.seed if seed is None else whole_number("seed", seed)
