@@ -312,6 +312,11 @@ def test_a_replay_file_is_read_once_until_it_changes(tmp_path, monkeypatch):
     assert len(reads) == 1
     _write_csv(f, [(0, 7, 1, 0), (100, 6, 0, 2), (200, 6, 0, 2)])  # a new size and time
     assert replay.read_replay(f)[1].tolist() == [7.0, 6.0, 6.0] and len(reads) == 2
+    # each call has arrays of its own: one run (or a plug-in) writing into its wind does
+    # not change the next run's
+    u = replay.read_replay(f)[1]
+    u[:] = 99.0
+    assert replay.read_replay(f)[1].tolist() == [7.0, 6.0, 6.0] and len(reads) == 2
 
 
 def test_a_replay_file_under_the_power_law_is_refused_before_the_flight(tmp_path, capsys):

@@ -252,8 +252,8 @@ def memory_needed(path) -> tuple[int, int, int]:
 def read_replay(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(t, u, v, w)`` of a wind file, validated; every error names the file and the row.
 
-    The arrays of the last files read are kept, by the file's identity, size and time, and
-    handed out again (they are not to be written to): a batch with dispersions, or a sweep's
+    The arrays of the last files read are kept (read-only), by the file's name, identity,
+    size and times, and each call gets copies: a batch with dispersions, or a sweep's
     worker, builds every run's wind, and re-read a 500,000-row file (1.8 s) for each.
     """
     path = Path(path)
@@ -262,11 +262,13 @@ def read_replay(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     if not path.is_file():
         _fail(path, "no such file")
     st = path.stat()
-    return _read(str(path.resolve()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    return tuple(a.copy() for a in _read(str(path), *key))
 
 
 @functools.lru_cache(maxsize=2)
-def _read(path, dev, ino, size, mtime_ns):
+def _read(path, *identity):
+    """The validated arrays of file ``path`` (as named, for the messages), read-only."""
     path = Path(path)
     cols, rows = _rows_parquet(path) if _is_parquet(path) else _rows_csv(path)
     if {"u", "v", "w"} <= set(cols):  # the one form _header let through
@@ -292,7 +294,10 @@ def _read(path, dev, ino, size, mtime_ns):
         _fail(path, f"row {rows[i]}: t = {t[i]:g} s does not increase (previous {t[i - 1]:g} s)")
     if t[0] > 0:
         _fail(path, f"row {rows[0]}: the first time t = {t[0]:g} s is after the start (t = 0)")
-    return tuple(np.ascontiguousarray(a, dtype=float) for a in (t, u, v, w))
+    out = tuple(np.array(a, dtype=float) for a in (t, u, v, w))  # copies of the columns
+    for a in out:
+        a.flags.writeable = False  # the cache's own: read_replay hands out copies
+    return out
 
 
 def build(ctx, section) -> Replay:
