@@ -6,6 +6,7 @@ import contextlib
 import math
 import os
 import shlex
+import shutil
 import signal
 import socket
 import subprocess
@@ -168,7 +169,7 @@ def _start_long_sweep(tmp_path, workers: int) -> subprocess.Popen:
     )
 
 
-def test_quadwind_read_reads_a_sweeps_results_with_their_units(small_sweep):
+def test_quadwind_read_reads_a_sweeps_results_with_their_units(small_sweep, tmp_path):
     # the README's "any table quadwind wrote": a sweep's folder was "no table here"
     _, out, _ = small_sweep
     want = sweep.read_results(out).to_pandas()
@@ -177,6 +178,21 @@ def test_quadwind_read_reads_a_sweeps_results_with_their_units(small_sweep):
         assert df[["point", "run"]].values.tolist() == want[["point", "run"]].values.tolist()
         assert df["final_pos_err"].equals(want["final_pos_err"])
         assert df.attrs["units"]["final_pos_err"] == "m" == quadwind.units(d)["final_pos_err"]
+    # only chunk files are chunks: a user's pressure.parquet beside them was a traceback
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    copy = tmp_path / "copy"
+    shutil.copytree(out / "results", copy / "results")
+    pq.write_table(pa.table({"x": [1.0]}), copy / "results" / "pressure.parquet")
+    assert (
+        quadwind.read(copy)[["point", "run"]].values.tolist()
+        == want[["point", "run"]].values.tolist()
+    )
+    (copy / "other").mkdir()
+    pq.write_table(pa.table({"x": [1.0]}), copy / "other" / "p00000.parquet")
+    with pytest.raises(ConfigError, match="no table here"):
+        quadwind.read(copy / "other")
 
 
 def test_ctrl_c_ends_a_sweep_with_one_line_and_no_port_warning(tmp_path):

@@ -10,6 +10,7 @@ A run's ``timeseries.parquet``, a batch's ``runs.parquet``, a reproduction's
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from .metrics import METRIC_UNITS
@@ -19,8 +20,12 @@ from .schema import ConfigError
 #: what a folder is read as, first match wins
 FOLDER_TABLES = ("timeseries.parquet", "runs.parquet", "metrics.parquet", "wind.parquet")
 FOLDER_TABLES += ("timeseries.csv", "metrics.csv")
-#: a sweep's chunk files in its results/ (quadwind.runs.sweep writes them)
-SWEEP_CHUNKS = "p*.parquet"
+#: the name of a sweep's chunk file in its results/ (quadwind.runs.sweep writes them)
+SWEEP_CHUNK_FILE = re.compile(r"^p\d{5}-r\d{6}-\d{6}-[0-9a-f]{16}\.parquet$")
+
+
+def _chunks(d: Path) -> list[Path]:
+    return sorted(f for f in d.glob("p*.parquet") if SWEEP_CHUNK_FILE.match(f.name))
 
 
 def find_table(path) -> Path:
@@ -30,8 +35,10 @@ def find_table(path) -> Path:
         for name in FOLDER_TABLES:
             if (p / name).is_file():
                 return p / name
-        for results in (p / "results", p):  # a sweep's folder, or its results/
-            if results.is_dir() and any(results.glob(SWEEP_CHUNKS)):
+        # a sweep's folder, or its results/ (only chunk files: a user's pressure.parquet
+        # beside them is not one)
+        for results in (p / "results", p) if p.name != "results" else (p,):
+            if results.name == "results" and results.is_dir() and _chunks(results):
                 return results
         raise ConfigError(
             f"read: {p}: no table here (looked for {', '.join(FOLDER_TABLES)}, and a sweep's "
@@ -80,7 +87,7 @@ def _sweep_table(d: Path):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.concat_tables([pq.read_table(f) for f in sorted(d.glob(SWEEP_CHUNKS))])
+    table = pa.concat_tables([pq.read_table(f) for f in _chunks(d)])
     return table.sort_by([("point", "ascending"), ("run", "ascending")])
 
 
@@ -107,7 +114,7 @@ def units(path) -> dict:
     if p.is_dir():  # a sweep's chunks: one schema
         import pyarrow.parquet as pq
 
-        schema = pq.read_schema(min(p.glob(SWEEP_CHUNKS)))
+        schema = pq.read_schema(_chunks(p)[0])
         return {**_metric_units(schema.names), **_parquet_units(schema)[0]}
     if p.suffix == ".parquet":
         import pyarrow.parquet as pq

@@ -23,6 +23,7 @@ from pathlib import Path
 from ... import outdir
 from ...config import ConfigError
 from ...output import write_atomic, write_text_atomic
+from ...tables import SWEEP_CHUNK_FILE
 from .cluster import close, connect
 from .study import MAX_CHUNK, Study, load_study, toml_literal
 from .summary import plugin_errors, write_summary
@@ -153,7 +154,7 @@ class SweepOutcome:
     first_error: str = ""
 
 
-_CHUNK_FILE = re.compile(r"^p\d{5}-r\d{6}-\d{6}-[0-9a-f]{16}\.parquet$")
+_CHUNK_FILE = SWEEP_CHUNK_FILE  # one pattern: quadwind.read finds the chunks by it
 # the figures of summary.draw_figures: one per axis, and the heat map
 _FIGURE = re.compile(r"^figures/(sweep_[A-Za-z0-9_]+|heatmap_success)\.(png|svg)$")
 
