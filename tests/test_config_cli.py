@@ -38,6 +38,8 @@ def write(tmp_path, name, text):
 BAD = {
     "unknown key": ("[vehicle]\nmass = 100.0\nwingspan = 2.0\n", [], ["vehicle.wingspan"]),
     "unknown section": ("[propeller]\nblades = 3\n", [], ["[propeller]"]),
+    # an array of tables is a section: [[fault]] was "a key outside any section"
+    "unknown array of tables": ("[[fault]]\nrotor = 1\n", [], ["unknown section [fault]"]),
     # it said "unknown section [duration]"
     "key outside a section": (
         "duration = 2.0\n",

@@ -338,11 +338,15 @@ BAD = {
 }
 
 
-def test_a_folder_given_as_the_study_is_named_a_folder(tmp_path):
+def test_a_folder_given_as_the_study_is_named_a_folder(tmp_path, monkeypatch):
     # it was "no such study file", of a folder that exists
     (tmp_path / "s.toml").mkdir()
     with pytest.raises(ConfigError, match=r"s\.toml: a folder, not a study file"):
         sweep.load_study(str(tmp_path / "s.toml"))
+    # and a folder named like a built-in study (an earlier --out) does not hide the study
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "paper-robustness").mkdir()
+    assert sweep.load_study("paper-robustness").name == "paper-robustness"
 
 
 @pytest.mark.parametrize("case", sorted(BAD))

@@ -339,7 +339,8 @@ def build_section(section: str, cls: type, data: dict):
         if name in kwargs:
             continue
         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise ConfigError(f"{section}.{name}: missing (required): {f.metadata['doc']}")
+            what = f.metadata.get("doc") or "a value"  # a plug-in's plain field has no doc
+            raise ConfigError(f"{section}.{name}: missing (required): {what}")
         if f.default is dataclasses.MISSING:
             kwargs[name] = coerce(section, name, f, f.default_factory())
         elif f.metadata.get("kind") in ("schedule", "section"):

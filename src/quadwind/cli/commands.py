@@ -165,6 +165,9 @@ def plot(args, command: str) -> int:
             if (d / "runs.parquet").is_file()
             else "a wind folder (wind.parquet)"
             if (d / "wind.parquet").is_file()
+            else f"a reproduction not finished (no metrics.csv yet): run 'quadwind reproduce "
+            f"--out {d}' to finish it"
+            if kind == "reproduce"
             else f"a quadwind {kind} folder"
             if kind
             else "neither a run nor a reproduce folder"

@@ -352,7 +352,7 @@ def from_dict(data: dict) -> Config:
             kwargs[sec] = build_section(sec, CORE[sec], val)
         elif sec in tables:
             given[sec] = val
-        elif not isinstance(val, dict):  # `duration = 2` above every table: not a section
+        elif not isinstance(val, dict | list):  # `duration = 2` above every table
             homes = [
                 t for t, cls in CORE.items() if sec in {f.name for f in dataclasses.fields(cls)}
             ]

@@ -122,7 +122,9 @@ def builtin_study_names() -> list[str]:
 
 def _read_study(source: str) -> tuple[dict, Path | None]:
     p = Path(source)
-    if p.suffix == ".toml" or p.exists():
+    # a path only if it says so: a folder named like a built-in study (a previous
+    # --out paper-robustness) must not hide it
+    if p.suffix == ".toml" or p.is_file():
         if p.is_dir():
             raise ConfigError(f"{source}: a folder, not a study file (STUDY.toml or a built-in id)")
         if not p.is_file():
