@@ -201,6 +201,8 @@ GOOD = b"0,5,0,0\n100,5,0,0\n"
         ("sep.csv", b"t,u,v,w\n0,5,0,0\n1_00,5,0,0\n", "row 3: column 't' is not a number"),
         ("latin1.csv", b"t,u,v,w\n0,5,0,0\n100,5,0,0 # caf\xe9\n", "0xe9 at offset 31, line 3"),
         ("semi.csv", b"t;u;v;w\n0;5;0;0\n100;5;0;0\n", "no column 't'; the columns are t;u;v;w"),
+        # numpy.savetxt's header: skipped as a comment, the first sample read as the header
+        ("np.csv", b"# t,u,v,w\n0,5,0,0\n100,5,0,0\n", "row 2: numbers where the header"),
         ("adir.csv", None, "is a directory"),
         # a timestamp or duration became its count of ms, a bool 1.0, a string a number
         (

@@ -127,6 +127,7 @@ def _rows_csv(path: Path):
     except OSError as exc:
         _fail(path, f"cannot read ({exc.strerror or exc})")
     header = None
+    commented = False
     units_seen = False
     cols: dict = {}
     lines = array("q")
@@ -135,10 +136,22 @@ def _rows_csv(path: Path):
         try:
             for r in reader:
                 line = reader.line_num
-                if not any(c.strip() for c in r) or r[0].lstrip().startswith("#"):
+                if not any(c.strip() for c in r):
+                    continue
+                if r[0].lstrip().startswith("#"):
+                    commented = True
                     continue
                 if header is None:
                     header = [c.strip() for c in r]
+                    if commented and all(_is_number(c) for c in header):
+                        # numpy.savetxt(header=...) writes "# t,u,v,w": the names were
+                        # skipped as a comment, and the first sample became the header
+                        _fail(
+                            path,
+                            f"row {line}: numbers where the header should be; is the header "
+                            "commented out ('# t,u,v,w', as numpy.savetxt writes it)? remove "
+                            "its '#'",
+                        )
                     used = _header(
                         path, header, "row 1" if line == 1 else f"row {line} (the header)"
                     )
