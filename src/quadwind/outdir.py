@@ -91,26 +91,15 @@ def foreign_files(path: Path) -> list[str]:
     if data is None:
         return []
     ours = set(data.get("files", [])) | {MARKER}
-    out, subs = [], set()
-    for p in path.rglob("*"):
-        rel = str(p.relative_to(path))
-        if p.is_dir() or rel in ours:
-            continue
-        parts = Path(rel).parts[:-1]
-        marked = next(
-            (
-                i + 1
-                for i in range(len(parts))
-                if (path.joinpath(*parts[: i + 1]) / MARKER).is_file()
-            ),
-            None,
-        )
-        if marked is None:
-            out.append(rel)
+    out = []
+    for dirpath, dirnames, filenames in os.walk(path):
+        d = Path(dirpath)
+        if d != path and marker_data(d) is not None:
+            dirnames[:] = []  # the first marked folder on the way decides, by its own list
+            inner = (str(d.relative_to(path) / rel) for rel in foreign_files(d))
         else:
-            subs.add(Path(*parts[:marked]))
-    for sub in subs:  # the first marked folder on the way decides, by its own list
-        out += [str(sub / rel) for rel in foreign_files(path / sub)]
+            inner = (str((d / n).relative_to(path)) for n in filenames)
+        out += [rel for rel in inner if rel not in ours]
     return sorted(out)
 
 

@@ -37,9 +37,9 @@ def find_table(path) -> Path:
                 return p / name
         # a sweep's folder, or its results/ (only chunk files: a user's pressure.parquet
         # beside them is not one)
-        for results in (p / "results", p) if p.name != "results" else (p,):
-            if results.name == "results" and results.is_dir() and _chunks(results):
-                return results
+        results = p if p.name == "results" else p / "results"
+        if results.is_dir() and _chunks(results):
+            return results
         raise ConfigError(
             f"read: {p}: no table here (looked for {', '.join(FOLDER_TABLES)}, and a sweep's "
             "results/)"

@@ -157,24 +157,9 @@ def plot(args, command: str) -> int:
         raise ConfigError(f"{d}: no such folder (a run folder or a reproduce folder)")
     if not is_run_dir(d) and not (d / "metrics.csv").is_file():
         # it said "no metrics.csv; run 'quadwind reproduce --out DIR' first" of a batch
-        from .. import outdir
-
-        kind = (outdir.marker_data(d) or {}).get("kind")
-        what = (
-            "a batch folder (runs.parquet: quadwind.read reads it)"
-            if (d / "runs.parquet").is_file()
-            else "a wind folder (wind.parquet)"
-            if (d / "wind.parquet").is_file()
-            else f"a reproduction not finished (no metrics.csv yet): run 'quadwind reproduce "
-            f"--out {d}' to finish it"
-            if kind == "reproduce"
-            else f"a quadwind {kind} folder"
-            if kind
-            else "neither a run nor a reproduce folder"
-        )
         raise ConfigError(
-            f"{d}: {what}; plot draws a run folder (timeseries.parquet) or a reproduce "
-            "folder (metrics.csv)"
+            f"{d}: {_what_folder(d)}; plot draws a run folder (timeseries.parquet) or a "
+            "reproduce folder (metrics.csv)"
         )
     if is_run_dir(d):
         figs = plot_run(d, args.out)
@@ -188,6 +173,23 @@ def plot(args, command: str) -> int:
         where = d / "figures"
     print(f"{len(figs)} figure files -> {where}")
     return 0
+
+
+def _what_folder(d: Path) -> str:
+    """What folder ``d`` is, when it is neither a run's nor a finished reproduction's."""
+    from .. import outdir
+
+    kind = (outdir.marker_data(d) or {}).get("kind")
+    if (d / "runs.parquet").is_file():
+        return "a batch folder (runs.parquet: quadwind.read reads it)"
+    if (d / "wind.parquet").is_file():
+        return "a wind folder (wind.parquet)"
+    if kind == "reproduce":
+        return (
+            f"a reproduction not finished (no metrics.csv yet): run 'quadwind reproduce "
+            f"--out {d}' to finish it"
+        )
+    return f"a quadwind {kind} folder" if kind else "neither a run nor a reproduce folder"
 
 
 def compare(args, command: str) -> int:
@@ -315,9 +317,10 @@ def batch(args, command: str) -> int:
     from ..output import check_out
 
     cfg = load_config(args)
-    if args.keep_every is None:  # 100, or every row of a flight shorter than 100 rows
-        sim = cfg.simulation
-        args.keep_every = max(1, min(100, sim.n_steps // sim.log_every))
+    if args.keep_every is None:  # 100, or all rows after t = 0 (keeps the first and last)
+        from ..sim import n_log_rows
+
+        args.keep_every = max(1, min(100, n_log_rows(cfg) - 1))
     check_out(args.out, args.force)
     bar = Progress(args.runs, "runs", enabled=not args.no_progress)
     res = simulate_batch(

@@ -198,7 +198,7 @@ def simulate_batch(
         raise ConfigError(f"threads = {threads}: must be >= 0 (0 = all cores)")
     if keep_every < 1:
         raise ConfigError(f"keep_every = {keep_every}: must be >= 1")
-    logged = config.simulation.n_steps // config.simulation.log_every  # rows after t = 0
+    logged = n_log_rows(config) - 1  # rows after t = 0
     if keep_timeseries and keep_every > logged:
         # the kept series would be the row of t = 0 alone (and its config's log_every
         # more than the flight's steps, which the config refuses after the flights)

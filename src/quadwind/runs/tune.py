@@ -103,20 +103,18 @@ class TuneSpec:
     def __post_init__(self):
         # the upper bounds before anything is written: --seeds 99999999 used to be refused
         # by the first batch, after optuna.db and tune.json were (and --resume then failed)
-        for key, low, high in (
-            ("trials", 1, MAX_TRIALS),
-            ("seeds", 1, MAX_RUNS),
-            ("heldout", 0, MAX_RUNS),
-            ("seed", 0, None),
+        for key, low, high, what in (
+            ("trials", 1, MAX_TRIALS, ""),
+            ("seeds", 1, MAX_RUNS, " (flights per trial)"),
+            ("heldout", 0, MAX_RUNS, " (flights of the held-out check)"),
+            ("seed", 0, None, ""),
         ):
             v = getattr(self, key)
             if not isinstance(v, int) or isinstance(v, bool) or v < low:
                 raise ConfigError(f"tune --{key} {v!r}: allowed: an integer >= {low}")
             if high is not None and v > high:
                 raise ConfigError(
-                    f"tune --{key} {v}: allowed: an integer from {low} to {high:,}"
-                    + (" (flights per trial)" if key == "seeds" else "")
-                    + (" (flights of the held-out check)" if key == "heldout" else "")
+                    f"tune --{key} {v}: allowed: an integer from {low} to {high:,}{what}"
                 )
         if self.sampler not in SAMPLERS:
             raise ConfigError(f"tune sampler = {self.sampler!r}: allowed: {', '.join(SAMPLERS)}")

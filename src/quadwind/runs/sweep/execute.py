@@ -154,7 +154,6 @@ class SweepOutcome:
     first_error: str = ""
 
 
-_CHUNK_FILE = SWEEP_CHUNK_FILE  # one pattern: quadwind.read finds the chunks by it
 # the figures of summary.draw_figures: one per axis, and the heat map
 _FIGURE = re.compile(r"^figures/(sweep_[A-Za-z0-9_]+|heatmap_success)\.(png|svg)$")
 
@@ -163,7 +162,7 @@ def _ours(rel: str) -> bool:
     """A file a sweep writes, by its name (chunk files of a killed sweep are not listed)."""
     parts = rel.split("/")
     return (
-        (len(parts) == 2 and parts[0] == "results" and bool(_CHUNK_FILE.match(parts[1])))
+        (len(parts) == 2 and parts[0] == "results" and bool(SWEEP_CHUNK_FILE.match(parts[1])))
         or rel in ("study.json", "SUMMARY.md")
         or bool(_FIGURE.match(rel))
     )
@@ -206,7 +205,7 @@ def _prepare_dir(out: Path, study: Study, force: bool, chunk: int) -> tuple[int,
     if force:
         res = out / "results"
         for f in res.glob("p*.parquet") if res.is_dir() else ():
-            if _CHUNK_FILE.match(f.name) and f"results/{f.name}" not in foreign:
+            if SWEEP_CHUNK_FILE.match(f.name) and f"results/{f.name}" not in foreign:
                 f.unlink()
         for name in mark.get("files", []):
             if not name.startswith("results/") and name not in foreign:
