@@ -163,6 +163,10 @@ def build_aero(cfg: Config) -> Aero:
         kd=kd,
         kz=kz,
         moment_by_mass=True if a.moment_divisor == "mass" else None,
+        anisotropic=None if all(f == 1.0 for f in a.drag_axes) else True,
+        drag_axes=tuple(float(f) for f in a.drag_axes),
+        lift=True if a.translational_lift != 0.0 else None,
+        kh=float(a.translational_lift),
     )
 
 

@@ -44,6 +44,8 @@ RANGES: dict[str, tuple[float, float]] = {
     "aero.C_D": (0.0, 1e4),
     "aero.C_M": (0.0, 1e4),
     "aero.scale": (0.0, 1e3),
+    "aero.drag_axes": (0.0, 1e3),
+    "aero.translational_lift": (0.0, 1.0),
     "wind.speed_factor": (0.0, 100.0),
     "wind.z0": (1e-3, 1e4),
     "wind.alpha": (0.0, 1.0),

@@ -123,6 +123,23 @@ class AeroConfig:
     rotor_kz: float = param(
         0.0, check=nonnegfinite, doc="rotor axial inflow drag k_z, N/((rad/s)(m/s)); 0 = off"
     )
+    drag_axes: tuple = param(
+        [1.0, 1.0, 1.0],
+        "floatlist",
+        check=each(nonnegfinite),
+        doc="[x, y, z] factors of Eq. 14's f_a along the body axes (anisotropic drag); 1 = paper",
+    )
+    translational_lift: float = param(
+        0.0,
+        check=nonnegfinite,
+        doc="rotor translational lift k_h, N/(m/s)^2 per rotor (RotorPy 1.2); 0 = off",
+    )
+
+    def __post_init__(self):
+        if len(self.drag_axes) != 3:
+            raise ConfigError(
+                f"aero.drag_axes = {list(self.drag_axes)}: must be three factors [x, y, z]"
+            )
 
 
 @dataclass(frozen=True)

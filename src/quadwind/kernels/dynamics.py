@@ -3,7 +3,10 @@
 ``r' = v``; ``m v' = f_g + R (f_p + f_a)``; ``q' = 1/2 q (x) (0, w)``;
 ``J w' + w x J w = m_p + m_r + m_a`` (Eqs. 16-21), with the relative wind in B
 ``W = R^T (v_wind - v) + w_turb`` (Eq. 38) driving ``f_a`` and ``m_a`` (Eqs. 14-15, and the
-rotors' drag when ``aero.rotor_drag`` is on: :func:`quadwind.kernels.rotors.rotor_drag`).
+rotors' drag when ``aero.rotor_drag`` is on: :func:`quadwind.kernels.rotors.rotor_drag`; their
+translational lift when ``aero.translational_lift`` is nonzero:
+:func:`quadwind.kernels.rotors.translational_lift`; ``f_a`` scaled per body axis by
+``aero.drag_axes``).
 A known injected disturbance adds ``D_inj`` to ``v'`` and ``T_inj`` to ``w'``.  With
 ``aero.moment_divisor = "mass"`` (Eq. 77 as printed; a hypothesis about the paper's code, not
 physics) Eq. 15's ``m_a`` adds ``m_a / m`` to ``w'`` instead of entering ``J w'``.
@@ -23,7 +26,7 @@ from numba import njit
 
 from ..state import IQ, IV, IW, NX
 from .quat import RTv, cross, qdot, rot
-from .rotors import aero_wrench, rotor_drag, rotor_wrench
+from .rotors import aero_wrench, rotor_drag, rotor_wrench, translational_lift
 
 
 @njit(cache=True, inline="always")
@@ -70,6 +73,9 @@ def rhs_into(x, t, O2, veh, aero, vw, turbB, dist, out):
     if aero.scale != 0.0:
         Wb = relative_wind(x, R, vw, turbB)
         f_a, m_a = aero_wrench(Wb, aero.rho, aero.C_D, aero.C_M, aero.scale)  # Eqs. (14)-(15)
+        if aero.anisotropic:  # anisotropic body drag: Eq. 14 per body axis
+            ax = aero.drag_axes
+            f_a = (f_a[0] * ax[0], f_a[1] * ax[1], f_a[2] * ax[2])
     else:
         Wb = (0.0, 0.0, 0.0)
         f_a = (0.0, 0.0, 0.0)
@@ -87,6 +93,10 @@ def rhs_into(x, t, O2, veh, aero, vw, turbB, dist, out):
         f_r, m_r = rotor_drag(w, relative_wind(x, R, vw, turbB), O2, True, veh.s, aero.kd, aero.kz)
         f_a = (f_a[0] + f_r[0], f_a[1] + f_r[1], f_a[2] + f_r[2])
         m_a = (m_a[0] + m_r[0], m_a[1] + m_r[1], m_a[2] + m_r[2])
+    if aero.lift:  # the rotors' translational lift, acting at the hubs
+        f_l, m_l = translational_lift(w, relative_wind(x, R, vw, turbB), veh.s, aero.kh)
+        f_a = (f_a[0] + f_l[0], f_a[1] + f_l[1], f_a[2] + f_l[2])
+        m_a = (m_a[0] + m_l[0], m_a[1] + m_l[1], m_a[2] + m_l[2])
     fb0 = f_p[0] + f_a[0]
     fb1 = f_p[1] + f_a[1]
     fb2 = f_p[2] + f_a[2]

@@ -15,7 +15,7 @@ from numba.extending import overload
 
 from .dynamics import injected, relative_wind
 from .quat import euler, qconjmul
-from .rotors import aero_wrench, rotor_drag
+from .rotors import aero_wrench, rotor_drag, translational_lift
 
 _HEAD = (
     ("t", "s", "time"),
@@ -71,7 +71,11 @@ _TAIL = (
     ("ma_x", "N m", "aerodynamic moment m_a in B x (Eq. 15)"),
     ("ma_y", "N m", "m_a y"),
     ("ma_z", "N m", "m_a z"),
-    ("D_x", "m/s^2", "disturbance acceleration D in E x (Eq. 27; with the rotors' drag if on)"),
+    (
+        "D_x",
+        "m/s^2",
+        "disturbance acceleration D in E x (Eq. 27; with the rotors' drag and lift if on)",
+    ),
     ("D_y", "m/s^2", "D y"),
     ("D_z", "m/s^2", "D z"),
     ("T_x", "rad/s^2", "disturbance angular acceleration T in B x (Eq. 37)"),
@@ -138,6 +142,9 @@ def write_core(row, t, x, Om, Omc, qd, U1, u2, rd, psi, veh, aero, turbB, dist, 
     else:  # the right-hand side skipped them; the row still reports the relative wind
         Wb = relative_wind(x, R, vw, turbB)  # Eq. (38)
         f_a, m_a = aero_wrench(Wb, aero.rho, aero.C_D, aero.C_M, aero.scale)
+        if aero.anisotropic:
+            ax = aero.drag_axes
+            f_a = (f_a[0] * ax[0], f_a[1] * ax[1], f_a[2] * ax[2])
     Dinj, Tinj = injected(dist, t)
     m_b = m_a  # the moment that goes through J^-1
     if aero.moment_by_mass:  # T holds m_a / m, as the plant feels it (kernels.dynamics)
@@ -151,6 +158,10 @@ def write_core(row, t, x, Om, Omc, qd, U1, u2, rd, psi, veh, aero, turbB, dist, 
         m_t = (m_b[0] + m_r[0], m_b[1] + m_r[1], m_b[2] + m_r[2])
     else:
         f_t, m_t = f_a, m_b
+    if aero.lift:  # like the rotors' drag: in D and T, not in the body's fa, ma
+        f_l, m_l = translational_lift((x[10], x[11], x[12]), Wb, veh.s, aero.kh)
+        f_t = (f_t[0] + f_l[0], f_t[1] + f_l[1], f_t[2] + f_l[2])
+        m_t = (m_t[0] + m_l[0], m_t[1] + m_l[1], m_t[2] + m_l[2])
     im = 1.0 / veh.m
     for i in range(3):
         row[c + 19 + i] = R[i] * vw[0] + R[3 + i] * vw[1] + R[6 + i] * vw[2] + turbB[i]

@@ -195,7 +195,7 @@ def bind(
         ideal = veh.tau_motor <= 0.0
         maxw = veh.max_rotor_speed
         # else the stage winds need not be exact
-        aero_on = aero.scale != 0.0 or bool(aero.rotor_drag)
+        aero_on = aero.scale != 0.0 or bool(aero.rotor_drag) or bool(aero.lift)
         h2 = 0.5 * dt
         has_gusts = has_rows(gusts)  # both constants when there are none (None)
         has_faults = has_rows(faults)

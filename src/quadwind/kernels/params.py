@@ -53,6 +53,15 @@ class Aero(NamedTuple):
     # aero.moment_divisor = "mass": Eq. 15's m_a turns the body at m_a / m (Eq. 77 as printed, a
     # hypothesis about the paper's code), not J^-1 m_a; None (off: physics) is the default
     moment_by_mass: bool | None = None
+    # aero.drag_axes: Eq. 14's f_a scaled along the body's x, y, z (RotorPy's anisotropic
+    # parasitic drag); the switch is None when every factor is 1, so the default kernel has no
+    # such code (the factors stay a tuple so that the dead branch still types)
+    anisotropic: bool | None = None
+    drag_axes: tuple = (1.0, 1.0, 1.0)
+    # aero.translational_lift: each rotor's thrust grows by k_h times its hub's squared in-plane
+    # airspeed (RotorPy 1.2); None when k_h = 0
+    lift: bool | None = None
+    kh: float = 0.0  # translational lift coefficient k_h, N/(m/s)^2 per rotor
 
 
 class Disturbance(NamedTuple):

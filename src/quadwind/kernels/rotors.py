@@ -109,6 +109,31 @@ def rotor_drag(w, Wb, O, squared, s, kd, kz):
     return (fx, fy, fz), (mx, my, mz)
 
 
+@njit(cache=True)
+def translational_lift(w, Wb, s, kh):
+    """Force and moment (B) of the rotors' translational lift.
+
+    Per rotor, the thrust grows by ``k_h (v_ix^2 + v_iy^2)`` along the body's z axis, where
+    ``v_i = w x s_i - W`` is the velocity of hub ``i`` relative to the air (``W`` the relative
+    wind in B, Eq. 38); the extra thrust acts at the hub, so it also makes the moment
+    ``s_i x [0, 0, dT_i] = [y_i dT_i, -x_i dT_i, 0]``.  This is RotorPy's translational-lift
+    term (``k_h``, ``Multirotor.compute_body_wrench``, added in RotorPy 1.2.0).  Returns
+    ``((F), (M))`` as 3-tuples.
+    """
+    fz = 0.0
+    mx = 0.0
+    my = 0.0
+    for i in range(len(s)):
+        r = s[i]
+        vx = w[1] * r[2] - w[2] * r[1] - Wb[0]  # w x s_i - W
+        vy = w[2] * r[0] - w[0] * r[2] - Wb[1]
+        dT = kh * (vx * vx + vy * vy)
+        fz += dT
+        mx += r[1] * dT
+        my -= r[0] * dT
+    return (0.0, 0.0, fz), (mx, my, 0.0)
+
+
 @njit(cache=True, inline="always")
 def allocate_into(U1, u2, Ainv, max_speed, out):
     """Rotor speeds from total thrust and body torque into ``out`` (Eqs. 51, 53).
