@@ -17,7 +17,7 @@ import re
 import sys
 import traceback
 import types
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 from .fingerprint import cache_root
@@ -218,9 +218,19 @@ def compiling(specs):
     exception raised while the kernel runs (a division by zero, an index out of range), as
     :class:`RaisedInFlight`: the built-in models raise none, and numba's machine code says
     not where it came from.
+
+    Run as Python (``NUMBA_DISABLE_JIT=1``), a division by zero of NumPy floats (a state
+    component divided by zero) would give inf and then "diverged", where the compiled code
+    raises ZeroDivisionError (numba's Python error model): NumPy's divide-by-zero is raised
+    here and named as the ZeroDivisionError the compiled run gives.
     """
+    import numpy as np
+    from numba.core import config
+
+    as_python = config.DISABLE_JIT and user_specs(specs)
     try:
-        yield
+        with np.errstate(divide="raise") if as_python else nullcontext():
+            yield
     except Exception as exc:
         from numba.core.errors import NumbaError
 
@@ -229,10 +239,12 @@ def compiling(specs):
             raise
         models = ", ".join(f"{s.family} model {s.name!r}" for s in users)
         if not isinstance(exc, NumbaError):
+            name, text = type(exc).__name__, str(exc)
+            if isinstance(exc, FloatingPointError) and "divide by zero" in text:
+                name, text = "ZeroDivisionError", "division by zero"  # as compiled
             raise RaisedInFlight(
                 f"plug-in {', '.join(str(s.source.get('file')) for s in users)}: {models}: "
-                f"its code raised {type(exc).__name__} in the flight: {exc} "
-                + _where_it_raised(exc, users)
+                f"its code raised {name} in the flight: {text} " + _where_it_raised(exc, users)
             ) from None
         text = str(exc)
         blamed = []
