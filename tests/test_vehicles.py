@@ -147,6 +147,20 @@ def test_a_stuck_rotor_keeps_its_speed_whatever_is_commanded():
     assert np.ptp(res["rotor_1"][k:]) > 1.0  # the others still follow the controller
 
 
+def test_a_stuck_rotor_with_a_lagging_motor_holds_its_actual_speed_not_the_new_command():
+    # with an ideal motor (the paper's) speed and command are the same number, so only a
+    # motor with a time constant tells "the speed it had" from "the command it was given"
+    sets = ["controller.kind=rsmc", "simulation.duration=3", "vehicle.motor_time_constant=0.05"]
+    sets.append("faults=[{rotor = 3, time = 1.0, kind = 'stuck'}]")
+    res = quadwind.simulate(quadwind.load("paper-s1", sets))
+    k = int(round(1.0 / 0.001))
+    w3, c3 = res["rotor_3"], res["rotor_cmd_3"]
+    assert np.abs(c3[k - 1] - w3[k - 1]) > 1.0  # the motor lagged its command before
+    np.testing.assert_array_equal(w3[k:], w3[k])  # then it holds the speed it had
+    np.testing.assert_array_equal(c3[k:], w3[k])
+    assert np.abs(res["rotor_1"][k:] - res["rotor_cmd_1"][k:]).max() > 1.0  # others still lag
+
+
 def test_a_fault_on_a_rotor_the_vehicle_does_not_have_is_refused():
     with pytest.raises(quadwind.ConfigError, match="rotor = 5"):
         quadwind.load("hover", ["faults=[{rotor = 5, time = 1.0}]"])
