@@ -10,10 +10,13 @@ the loop to them and defines one ``@njit(cache=True)`` function calling it.  num
 that function next to the generated file, so the combination compiles once and every later
 process loads it.
 
-The generated file's name carries a hash of everything its machine code depends on: the
-package's jitted sources, numba's and Python's versions, the models' modules and function
-names, and the bytes of every plug-in file involved.  Editing a plug-in therefore gives a new
-file and a fresh compile; nothing stale can be loaded.
+The generated file's name carries a hash of everything its machine code depends on: numba's
+and Python's versions, the models' modules and function names, and the code
+(:func:`quadwind.fingerprint.code_digest`: the syntax tree, without comments, docstrings or
+layout) of the flight loop, of each model's file and of every package file they import.
+Editing what a combination's code does therefore gives a new file and a fresh compile, so
+nothing stale can be loaded; a comment, a docstring or a reformatting compiles nothing, and
+an edit of one model recompiles only the combinations that use it.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from .fingerprint import cache_root, jitted_fingerprint
+from .fingerprint import cache_root, dependency_digest, module_file
 
 FLIGHT_FAMILIES = ("controller", "trajectory", "wind", "turbulence")
 _ROLES = {
@@ -84,9 +87,18 @@ def _key(kind: str, specs: dict) -> str:
     import numba
 
     h = hashlib.sha256()
-    parts = [kind, jitted_fingerprint(), numba.__version__, platform.python_version()]
+    parts = [kind, numba.__version__, platform.python_version()]
+    files = ["kernels/loop.py" if kind == "flight" else "kernels/sampler.py"]
     for fam, spec in specs.items():
-        parts += [fam, spec.name, spec.source.get("module", ""), spec.source.get("sha256", "")]
+        module = spec.source.get("module", "")
+        parts += [fam, spec.name, module]
+        own = module_file(module)
+        if own is not None:  # a built-in model: its file and what it imports
+            files.append(own)
+        else:  # a plug-in: its code, and the package files it imports
+            parts.append(spec.source.get("code", ""))
+            files.extend(spec.source.get("imports", ()))
+    parts.append(dependency_digest(files))
     h.update("\0".join(parts).encode())
     h.update("\n".join(_imports(specs)).encode())
     return h.hexdigest()[:20]
@@ -115,21 +127,36 @@ PRUNE_AFTER_DAYS = 7
 
 
 def _kernel_dir() -> Path:
-    """``kernels/<fingerprint>/`` under the cache root; older fingerprints' folders go.
+    """``kernels/combinations/`` under the cache root, where the generated modules live.
 
-    Generated kernels of another version of the package's code can never be loaded again
-    (their names carry that version's fingerprint); a folder not touched for
-    :data:`PRUNE_AFTER_DAYS` days is removed, so the cache does not grow without bound.
+    A generated module's name carries its code's hash, so one that an edit made obsolete is
+    never loaded again; each import touches a ``.used`` stamp beside it, and a module not
+    used for :data:`PRUNE_AFTER_DAYS` days goes with its machine code when a new one is
+    written, so the cache does not grow without bound.  Folders of the earlier layout (one
+    per fingerprint of all the package's code) go after the same time.
     """
     root = cache_root() / "kernels"
-    d = root / jitted_fingerprint()
-    if not d.is_dir():
-        d.mkdir(parents=True, exist_ok=True)
-        now = time.time()
-        for old in root.iterdir():
-            if old.is_dir() and old != d and now - old.stat().st_mtime > PRUNE_AFTER_DAYS * 86400:
-                shutil.rmtree(old, ignore_errors=True)
+    d = root / "combinations"
+    d.mkdir(parents=True, exist_ok=True)
     return d
+
+
+def _prune(d: Path) -> None:
+    now = time.time()
+    old = now - PRUNE_AFTER_DAYS * 86400
+    try:
+        for used in d.glob(".*.used"):
+            if used.stat().st_mtime < old:
+                stem = used.name[1:-5]
+                (d / f"{stem}.py").unlink(missing_ok=True)
+                for f in (d / "__pycache__").glob(f"{stem}.*"):
+                    f.unlink(missing_ok=True)
+                used.unlink(missing_ok=True)
+        for legacy in d.parent.iterdir():
+            if legacy.is_dir() and legacy != d and legacy.stat().st_mtime < old:
+                shutil.rmtree(legacy, ignore_errors=True)
+    except OSError:  # another process pruning the same files: theirs to finish
+        pass
 
 
 _MODULE_LOCK = threading.RLock()
@@ -163,8 +190,16 @@ def _import_module(kind: str, key: str, specs: dict):
         "",
     ]
     text = "\n".join(header) + (_FLIGHT if kind == "flight" else _SAMPLER)
-    path = _kernel_dir() / f"{kind}_{key}.py"
-    _write_once(path, text)
+    d = _kernel_dir()
+    path = d / f"{kind}_{key}.py"
+    if not path.is_file():
+        _prune(d)
+        _write_once(path, text)
+    used = d / f".{path.stem}.used"
+    try:  # the time of last use, for _prune (the module's own mtime keys numba's cache)
+        used.touch()
+    except OSError:
+        pass
     name = f"quadwind_kernels.{kind}_{key}"
     ispec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(ispec)

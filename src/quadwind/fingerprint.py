@@ -4,16 +4,23 @@ Two caches depend on more than a version string:
 
 - numba's on-disk cache is invalidated only when the *decorated function's own file*
   changes, not when a function it calls (or inlines) from another file does.
-  :func:`refresh_numba_cache` deletes the package's cached machine code whenever the
-  fingerprint of the jitted sources changes, so a kernel edit can never run stale code.
+  :func:`refresh_numba_cache` deletes the cached machine code of every package file whose
+  code, or the code of a package file it imports (directly or not), changed since it was
+  written, so a kernel edit can never run stale code, and an edit recompiles only what
+  depends on it.
 - results reused by ``quadwind reproduce`` and ``quadwind sweep`` are keyed on
   :func:`code_fingerprint`, so a code change recomputes them.
+
+What counts as a change of *code* is :func:`code_digest`: the file's syntax tree without its
+docstrings, so a comment, a docstring or a layout change (ruff format) recompiles nothing.
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib.util
+import json
 import os
 from functools import lru_cache
 from pathlib import Path
@@ -43,15 +50,171 @@ def code_fingerprint() -> str:
 _JIT_MARKS = ("njit", "@overload", "@intrinsic")
 
 
+def code_digest(text: str) -> str:
+    """Hash of the code in Python source ``text``: its syntax tree, docstrings left out.
+
+    Comments, docstrings, blank lines and layout do not change it; any change to what the
+    code does (an operator, a constant, a name, a default) does.  Text that does not parse
+    is hashed as it is.
+    """
+    try:
+        tree = ast.parse(text)
+    except SyntaxError:
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if (
+                body
+                and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)
+            ):
+                node.body = body[1:] or [ast.Pass()]
+    return hashlib.sha256(ast.dump(tree, include_attributes=False).encode()).hexdigest()[:16]
+
+
+def _module_of(rel: str) -> tuple[str, bool]:
+    """The dotted name of package file ``rel`` (``kernels/loop.py``) and whether it is a
+    package's ``__init__``."""
+    parts = rel[:-3].split("/")
+    init = parts[-1] == "__init__"
+    if init:
+        parts = parts[:-1]
+    return ".".join(["quadwind", *parts]), init
+
+
+def _file_of(module: str, root: Path) -> str | None:
+    """The package file (relative to ``root``) of dotted ``module``, if it is one."""
+    parts = module.split(".")
+    if parts[0] != "quadwind":
+        return None
+    base = Path(*parts[1:]) if len(parts) > 1 else Path()
+    for cand in (base.with_suffix(".py") if len(parts) > 1 else None, base / "__init__.py"):
+        if cand is not None and (root / cand).is_file():
+            return cand.as_posix()
+    return None
+
+
+def package_imports(text: str, module: str | None = None, root: Path | None = None) -> set:
+    """The package files (relative paths) that source ``text`` imports.
+
+    ``module``: the dotted name of the file the text is (``quadwind.kernels.loop``), for
+    its relative imports; a plug-in (None) has only absolute ones.  ``from X import y``
+    counts ``X`` and, when ``y`` is a submodule of ``X``, ``X.y`` too.
+    """
+    root = PACKAGE if root is None else root
+    try:
+        tree = ast.parse(text)
+    except SyntaxError:
+        return set()
+    out = set()
+    for node in ast.walk(tree):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                if module is None:
+                    continue
+                pkg = module.split(".")[:-1]  # the package the file is in
+                base = pkg[: len(pkg) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            names = [target] + [f"{target}.{a.name}" for a in node.names]
+        for name in names:
+            f = _file_of(name, root)
+            if f is not None:
+                out.add(f)
+    return out
+
+
+def _scan(root: Path, rel: str, text: str) -> tuple:
+    module, init = _module_of(rel)
+    # a package's __init__ resolves its relative imports from the package itself
+    own = module + ".__init__" if init else module
+    jitted = any(m in text for m in _JIT_MARKS)
+    return code_digest(text), jitted, sorted(package_imports(text, own, root))
+
+
+@lru_cache(maxsize=4)
+def _graph(root: Path = PACKAGE) -> dict:
+    """``{file: (code digest, jitted?, imported files)}`` of every source file under ``root``.
+
+    Parsing every file costs half a second, too much for ``import quadwind``: a file's entry
+    is kept in ``__pycache__/quadwind-graph.json`` beside the kernels, keyed by its size and
+    modification time, and only files whose stat changed are parsed again.
+    """
+    # beside the kernels; in quadwind's cache for a read-only install
+    tag = hashlib.sha256(str(root).encode()).hexdigest()[:12]
+    places = (root / "kernels" / "__pycache__", cache_root() / "graph" / tag)
+    memo = {}
+    for place in places:
+        try:
+            memo = json.loads((place / "quadwind-graph.json").read_text())
+            break
+        except (OSError, ValueError):
+            continue
+    if not isinstance(memo, dict):
+        memo = {}
+    out, fresh, changed = {}, {}, False
+    for p in sorted(root.rglob("*.py")):
+        if "__pycache__" in p.parts:
+            continue
+        rel = p.relative_to(root).as_posix()
+        st = p.stat()
+        key = [st.st_size, st.st_mtime_ns]
+        entry = memo.get(rel)
+        if not (isinstance(entry, list) and len(entry) == 5 and entry[:2] == key):
+            entry = [*key, *_scan(root, rel, p.read_text())]
+            changed = True
+        fresh[rel] = entry
+        out[rel] = (entry[2], entry[3], frozenset(entry[4]))
+    if changed or len(fresh) != len(memo):
+        for place in places:
+            try:
+                place.mkdir(parents=True, exist_ok=True)
+                tmp = place / f".quadwind-graph.json.{os.getpid()}.tmp"
+                tmp.write_text(json.dumps(fresh))
+                os.replace(tmp, place / "quadwind-graph.json")
+                break
+            except OSError:  # a read-only install: the next place
+                continue
+    return out
+
+
+def dependency_digest(files, root: Path | None = None) -> str:
+    """Hash of the code of the jitted package files that ``files`` are or import, at any
+    depth: what machine code compiled from ``files`` depends on."""
+    graph = _graph(PACKAGE if root is None else root)
+    seen, todo = set(), [f for f in files if f in graph]
+    while todo:
+        f = todo.pop()
+        if f not in seen:
+            seen.add(f)
+            todo.extend(graph[f][2] - seen)
+    h = hashlib.sha256()
+    for f in sorted(seen):
+        if graph[f][1]:
+            h.update(f"{f}\0{graph[f][0]}\0".encode())
+    return h.hexdigest()[:16]
+
+
+def module_file(module: str) -> str | None:
+    """The package file of dotted ``module`` (``quadwind.models.controllers.se3``), or None."""
+    return _file_of(module, PACKAGE)
+
+
 def jitted_files() -> list[Path]:
     """The package's source files that hold jitted functions or numba extensions."""
-    return [p for p in PACKAGE.rglob("*.py") if any(m in p.read_text() for m in _JIT_MARKS)]
+    return [PACKAGE / rel for rel, (_c, jitted, _i) in _graph(PACKAGE).items() if jitted]
 
 
 @lru_cache(maxsize=1)
 def jitted_fingerprint() -> str:
-    """Hash of :func:`jitted_files`."""
-    return digest(jitted_files())
+    """Hash of the code (:func:`code_digest`) of :func:`jitted_files`."""
+    return dependency_digest(_graph(PACKAGE))
 
 
 def cache_root() -> Path:
@@ -85,20 +248,36 @@ def _numba_version() -> str:
 
 
 def refresh_numba_cache() -> None:
-    """Drop the package's numba cache files if the jitted sources changed since written.
+    """Drop the cached machine code of the package files whose code changed since written.
 
-    Best effort: a read-only install (where numba caches elsewhere or not at all) is left
-    alone.
+    A file's cache is stale when its own code or that of a jitted package file it imports
+    (at any depth: numba inlines across files) changed (:func:`dependency_digest`); the
+    stamp beside the kernels records each file's digest, and only stale files' caches go.
+    A new numba drops them all.  Best effort: a read-only install (where numba caches
+    elsewhere or not at all) is left alone.
     """
     try:
-        key = f"{jitted_fingerprint()} numba {_numba_version()}"
+        graph = _graph(PACKAGE)
+        now = {rel: dependency_digest([rel]) for rel, (_c, jitted, _i) in graph.items() if jitted}
         stamp = PACKAGE / "kernels" / "__pycache__" / STAMP
-        if stamp.is_file() and stamp.read_text() == key:
+        try:
+            before = json.loads(stamp.read_text())
+        except (OSError, ValueError):
+            before = {}
+        if not isinstance(before, dict) or before.get("numba") != _numba_version():
+            before = {}
+        files = before.get("files", {}) if isinstance(before.get("files"), dict) else {}
+        if files == now and before:
             return
-        for pat in ("*.nbi", "*.nbc"):
-            for f in PACKAGE.rglob(pat):
-                f.unlink(missing_ok=True)
+        for rel, key in now.items():
+            if files.get(rel) != key:
+                src = PACKAGE / rel
+                for pat in ("*.nbi", "*.nbc"):
+                    for f in (src.parent / "__pycache__").glob(f"{src.stem}.{pat}"):
+                        f.unlink(missing_ok=True)
         stamp.parent.mkdir(exist_ok=True)
-        stamp.write_text(key)
+        tmp = stamp.with_name(f".{STAMP}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"numba": _numba_version(), "files": now}, sort_keys=True))
+        os.replace(tmp, stamp)
     except OSError:
         pass

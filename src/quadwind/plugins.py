@@ -10,7 +10,6 @@ run).  A process that has only the source (a Dask worker) loads it the same way.
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import os
 import re
@@ -20,11 +19,11 @@ import types
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
-from .fingerprint import cache_root
+from .fingerprint import cache_root, code_digest
 from .schema import ConfigError
 
 PACKAGE = "quadwind_plugins"
-_LOADED: dict[str, types.ModuleType] = {}  # content hash -> module
+_LOADED: dict[tuple, types.ModuleType] = {}  # (file stem, code hash) -> module
 
 
 def _namespace() -> None:
@@ -32,10 +31,6 @@ def _namespace() -> None:
         ns = types.ModuleType(PACKAGE, "quadwind's loaded plug-in files")
         ns.__path__ = []
         sys.modules[PACKAGE] = ns
-
-
-def _digest(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()[:16]
 
 
 def _module_name(stem: str, digest: str) -> str:
@@ -48,19 +43,22 @@ def _module_name(stem: str, digest: str) -> str:
 
 
 def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
-    """Load plug-in source ``data`` once, from its content-addressed copy in the cache.
+    """Load plug-in source ``data`` once, from its code-addressed copy in the cache.
 
-    Loading from the copy, not the user's file, keys numba's own cache of the plug-in's
-    functions on the content too: an edited file can never meet machine code compiled
-    from its earlier text, whatever the file system's time stamps say.
+    The copy's name carries the hash of the code (:func:`quadwind.fingerprint.code_digest`),
+    and the generated flight kernel imports the plug-in by that name, so an edit of what
+    the code does can never meet machine code compiled from its earlier text, whatever the
+    file system's time stamps say; an edit of a comment, a docstring or the layout keeps
+    the name (and the compiled kernel), and only the copy's text is brought up to date, so
+    that the lines a message names are the file's own.
     """
-    digest = _digest(data)
-    if digest in _LOADED:
-        return _LOADED[digest]
+    digest = code_digest(data.decode(errors="replace"))
+    if (stem, digest) in _LOADED:
+        return _LOADED[(stem, digest)]
     d = cache_root() / "plugins"
     d.mkdir(parents=True, exist_ok=True)
     path = d / f"{_module_name(stem, digest).rpartition('.')[2]}.py"
-    if not path.is_file():
+    if not path.is_file() or path.read_bytes() != data:
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         tmp.write_bytes(data)
         os.replace(tmp, path)
@@ -93,7 +91,7 @@ def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
             f"plug-in {origin}: registers no model; a model file ends with "
             "quadwind.models.register(...) (see docs/extending.md)"
         )
-    _LOADED[digest] = mod
+    _LOADED[(stem, digest)] = mod
     return mod
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+from ..fingerprint import code_digest, package_imports
 from ..kernels.log import core_columns
 from ..schema import ConfigError
 
@@ -197,7 +198,13 @@ def _source_of(module_name: str) -> dict:
     out = {"module": module_name, "file": path, "builtin": module_name.startswith("quadwind.")}
     if not out["builtin"]:
         code = getattr(mod, "__file__", None)
-        out["sha256"] = hashlib.sha256(Path(code).read_bytes()).hexdigest() if code else ""
+        data = Path(code).read_bytes() if code else b""
+        out["sha256"] = hashlib.sha256(data).hexdigest() if code else ""
+        # what its machine code depends on: its code, not its comments, and the package's
+        # files it imports (quadwind.dispatch keys the generated kernel on both)
+        text = data.decode(errors="replace")
+        out["code"] = code_digest(text)
+        out["imports"] = tuple(sorted(package_imports(text)))
     return out
 
 

@@ -1,0 +1,129 @@
+"""What recompiles: an edit of what code does, and only what depends on it.
+
+A comment, a docstring or a reformatting is no change of code (``fingerprint.code_digest``);
+an edit of one file changes the dependency digest of the files that import it, at any depth,
+and of no other; a plug-in edited only in its comments loads the machine code compiled
+before, in a new process, and an edit of one line of its arithmetic compiles again.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+from test_plugins import PROBE_WIND, WIND_V1
+
+from quadwind import fingerprint
+from quadwind.fingerprint import code_digest, dependency_digest, package_imports
+
+SOURCE = textwrap.dedent(
+    '''
+    """A module."""
+    from numba import njit
+
+    K = 2.0
+
+
+    @njit(cache=True)
+    def f(x):
+        """Twice x."""
+        return K * x  # the gain
+    '''
+)
+
+
+def test_comments_docstrings_and_layout_are_not_code():
+    base = code_digest(SOURCE)
+    same = (
+        SOURCE.replace("# the gain", "# a comment that says more")
+        .replace('"""Twice x."""', '"""Twice x, documented at length."""')
+        .replace('"""A module."""', "")
+        .replace("return K * x", "return (K *\n            x)")
+        + "\n\n# the end\n"
+    )
+    assert code_digest(same) == base
+    for edit in (("K * x", "K + x"), ("K = 2.0", "K = 3.0"), ("def f(x)", "def f(y)")):
+        changed = SOURCE.replace(*edit)
+        if edit[0] == "def f(x)":
+            changed = changed.replace("K * x", "K * y")
+        assert code_digest(changed) != base, edit
+
+
+def test_a_string_that_is_not_a_docstring_is_code():
+    text = "def f():\n    x = 1\n    'not a docstring'\n    return x\n"
+    assert code_digest(text) != code_digest(text.replace("'not a docstring'", "'other'"))
+
+
+def _package(root, files):
+    for rel, text in files.items():
+        p = root / "quadwind" / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(textwrap.dedent(text))
+    fingerprint._graph.cache_clear()
+    return root / "quadwind"
+
+
+def test_an_edit_changes_the_digest_of_what_imports_it_and_nothing_else(tmp_path):
+    files = {
+        "__init__.py": "",
+        "kernels/__init__.py": "",
+        "kernels/quat.py": "from numba import njit\n@njit\ndef q(x):\n    return x\n",
+        "kernels/rotors.py": "from numba import njit\nfrom .quat import q\n@njit\ndef r(x):\n"
+        "    return q(x)\n",
+        "models/__init__.py": "",
+        "models/a.py": "from numba import njit\nfrom ..kernels.rotors import r\n@njit\ndef a(x):\n"
+        "    return r(x)\n",
+        "models/b.py": "from numba import njit\n@njit\ndef b(x):\n    return x\n",
+    }
+    root = _package(tmp_path, files)
+    assert package_imports(files["models/a.py"], "quadwind.models.a", root) == {"kernels/rotors.py"}
+    before = {f: dependency_digest([f], root) for f in ("models/a.py", "models/b.py")}
+    # a comment in the file two imports away: nothing changes
+    (root / "kernels/quat.py").write_text(files["kernels/quat.py"] + "# a note\n")
+    fingerprint._graph.cache_clear()
+    assert {f: dependency_digest([f], root) for f in before} == before
+    # its code: a.py (which imports rotors, which imports quat) changes, b.py does not
+    (root / "kernels/quat.py").write_text(files["kernels/quat.py"].replace("x\n", "2 * x\n"))
+    fingerprint._graph.cache_clear()
+    after = {f: dependency_digest([f], root) for f in before}
+    assert after["models/a.py"] != before["models/a.py"]
+    assert after["models/b.py"] == before["models/b.py"]
+    fingerprint._graph.cache_clear()
+
+
+def _probe(script, plugin, env):
+    p = subprocess.run(
+        [sys.executable, str(script), str(plugin)], capture_output=True, text=True, env=env
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_a_plugin_edited_in_its_comments_loads_its_compiled_kernel_and_its_code_compiles(
+    tmp_path,
+):
+    env = dict(os.environ, QUADWIND_CACHE_DIR=str(tmp_path / "cache"))
+    script = tmp_path / "probe.py"
+    script.write_text(PROBE_WIND)
+    plugin = tmp_path / "probe_model.py"
+    plugin.write_text(WIND_V1)
+    first = _probe(script, plugin, env)
+    assert first["misses"] == 1 and first["value"] == 5.25
+    # a comment, a docstring and a reformatting: a new process loads the machine code
+    cosmetic = WIND_V1.replace("SPEED = 5.0", "# the speed at t = 0\nSPEED = 5.0  # m/s")
+    cosmetic = cosmetic.replace(
+        "def at_time(p, t):\n", 'def at_time(p, t):\n    """The speed at t."""\n'
+    )
+    cosmetic = cosmetic.replace(
+        "return (p.w + 0.5 * t,)", "return (\n        p.w + 0.5 * t,\n    )"
+    )
+    assert cosmetic != WIND_V1
+    plugin.write_text(cosmetic)
+    second = _probe(script, plugin, env)
+    assert second["misses"] == 0 and second["hits"] == 1, second
+    assert second["value"] == 5.25
+    # one line of arithmetic: compiled again, and the new code flies
+    plugin.write_text(cosmetic.replace("p.w + 0.5 * t", "p.w + 0.9 * t"))
+    third = _probe(script, plugin, env)
+    assert third["misses"] == 1 and third["value"] == 5.0 + 0.9 * 0.5
