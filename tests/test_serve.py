@@ -6,7 +6,9 @@ Each test talks to a real server process through the ``quadwind`` script's own e
 
 from __future__ import annotations
 
+import json
 import os
+import shlex
 import shutil
 import signal
 import socket
@@ -346,6 +348,7 @@ def test_import_quadwind_loads_neither_numpy_nor_numba():
 def _request(argv, **over) -> dict:
     return {
         "argv": argv,
+        "identity": srv.identity(),
         "env": dict(os.environ),
         "streams": [{}, {}, {}],
         "umask": 0o022,
@@ -541,3 +544,134 @@ def test_a_reset_connection_is_a_missing_status_not_a_traceback(capsys):
         for sig, handler in saved.items():
             signal.signal(sig, handler)
     assert code == 1 and "ended without an exit status" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------
+# a served command has the caller's powers, no more: a caller the kernel confines otherwise
+# than the server runs the command itself
+
+TINY = ["--set", "simulation.duration=0.01", "--quiet"]
+
+
+def _tool(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        pytest.skip(f"{name} is not installed (.ci/run installs it)")
+    if os.geteuid() != 0:
+        pytest.skip(f"{name} confines a caller here only when the tests run as root")
+    return path
+
+
+def _quadwind_line(*argv) -> str:
+    return shlex.join([sys.executable, "-m", "quadwind", *argv])
+
+
+def test_a_caller_without_a_capability_of_the_server_runs_the_command_itself(server, tmp_path):
+    # without cap_dac_override, root may not write into another user's folder; the server's
+    # child, with every capability, wrote there
+    capsh = _tool("capsh")
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o755)
+    os.chown(locked, 1001, 1001)
+    before = len(server.served())
+    line = _quadwind_line("run", "paper-s1", *TINY, "--out", str(locked / "out"))
+    p = subprocess.run(
+        [capsh, "--drop=cap_dac_override", "--", "-c", line],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert len(server.served()) == before, p.stderr
+    assert p.returncode != 0 and "Permission denied" in p.stderr, p.stderr
+    assert list(locked.iterdir()) == []
+
+
+def test_a_caller_of_another_group_runs_the_command_itself(server, tmp_path):
+    # its files are of the caller's group, as the command's own process writes them (the
+    # server's child wrote root:root)
+    setpriv = _tool("setpriv")
+    before = len(server.served())
+    p = subprocess.run(
+        [setpriv, "--regid", "1001", "--clear-groups", sys.executable, "-m", "quadwind"]
+        + ["run", "paper-s1", *TINY, "--out", "out"],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert len(server.served()) == before
+    written = [f for f in (tmp_path / "out").rglob("*") if f.is_file()]
+    assert written and {f.stat().st_gid for f in written} == {1001}
+
+
+def test_a_caller_in_another_network_namespace_runs_the_command_itself(server, tmp_path):
+    # unshare -n: the server's child was in the host's network, loopback and all
+    unshare = _tool("unshare")
+    probe = "import socket; socket.create_connection(('127.0.0.1', 9), 1)"
+    host = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    confined = subprocess.run(
+        [unshare, "-n", sys.executable, "-c", probe], capture_output=True, text=True
+    )
+    assert "Network is unreachable" in confined.stderr, (host.stderr, confined.stderr)
+    before = len(server.served())
+    p = subprocess.run(
+        [unshare, "-n", sys.executable, "-m", "quadwind", "scenario", "list"],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0 and "paper-s1 " in p.stdout, p.stderr
+    assert len(server.served()) == before
+
+
+def test_a_caller_that_claims_the_servers_identity_is_still_refused(server, tmp_path):
+    # the identity a caller sends is its word; the kernel's account of its process decides
+    capsh = _tool("capsh")
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o755)
+    os.chown(locked, 1001, 1001)
+    # this process's identity: the server's
+    request = _request(["run", "paper-s1", *TINY, "--out", str(locked / "out")])
+    (path,) = Path(server.env["QUADWIND_SERVE_DIR"]).glob("*.sock")
+    liar = tmp_path / "liar.py"
+    liar.write_text(
+        "import json, os, sys\n"
+        "from quadwind.cli import serve as srv\n"
+        f"s = srv.connect(__import__('pathlib').Path({str(path)!r}))\n"
+        "fds = [os.open(os.devnull, os.O_RDONLY), 1, 2, os.open('.', os.O_RDONLY)]\n"
+        f"srv.send(s, json.loads({json.dumps(json.dumps(request))}), fds)\n"
+        "first = next(srv.lines(s), '')\n"
+        "if first.startswith('pid '):\n"
+        "    s.sendall(b'go\\n')\n"
+        "print(first, *srv.lines(s))\n"
+    )
+    before = len(server.served())
+    p = subprocess.run(
+        [capsh, "--drop=cap_dac_override", "--", "-c", shlex.join([sys.executable, str(liar)])],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert not p.stdout.startswith("pid "), p.stdout
+    assert len(server.served()) == before
+    assert list(locked.iterdir()) == []
+
+
+@pytest.mark.parametrize("pidfd", [True, False], ids=["pidfd", "older-kernel"])
+def test_the_kernels_account_of_a_peer_of_the_same_identity_matches(monkeypatch, pidfd):
+    from quadwind.cli import server
+
+    if not pidfd:  # kernels before 6.5 have no SO_PEERPIDFD: the start time guards the pid
+        monkeypatch.setattr(server, "SO_PEERPIDFD", 0x7FFF)
+    ours, theirs = socket.socketpair()
+    with ours, theirs:
+        assert srv.differs(srv.identity(), server._peer(ours)) is None

@@ -22,6 +22,14 @@ When a command is *not* handed over, the script runs it itself, as without a ser
   and thread-count (``OMP_*``, ``OPENBLAS_*``, ``MKL_*``) variables, which numba and the
   BLAS read once when they are imported.  Editing a file of the package therefore sends the
   next command past the old server, which notices within seconds and stops;
+- the caller's process may do other things than the server's: the server compares what
+  the kernel says of the caller's process (its pid from ``SO_PEERCRED``, then
+  ``/proc/PID``) with its own: user and group ids, groups, capability sets, no_new_privs
+  and seccomp state, namespaces, control groups, root folder and security label.  A child
+  of the server has the server's, so a caller under ``capsh --drop``, ``setpriv``,
+  ``unshare`` or ``chroot`` would have written, owned files or reached the network as
+  the server; it runs the command itself.  (Linux; elsewhere the folder's mode and the
+  user are the guards);
 - a terminal stream is set to stop background writers (``stty tostop``), or a standard
   stream is closed;
 - ``QUADWIND_SERVER=off`` is set, or the command is ``serve`` itself.
@@ -133,6 +141,72 @@ def same_user(s: socket.socket) -> bool:
         return True
     _, uid, _ = struct.unpack("3i", s.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))
     return uid == os.getuid()
+
+
+# the lines of /proc/PID/status that say what a process may do
+_POWERS = (
+    "Uid",
+    "Gid",
+    "Groups",
+    "CapInh",
+    "CapPrm",
+    "CapEff",
+    "CapBnd",
+    "CapAmb",
+    "NoNewPrivs",
+    "Seccomp",
+    "Seccomp_filters",
+)
+
+
+def _proc(read, path: str) -> str:
+    try:
+        return read(path)
+    except OSError as exc:  # on both sides alike, or the two differ (another's is not ours)
+        return f"unreadable: {exc.strerror}"
+
+
+def _text(path: str) -> str:
+    with open(path) as f:
+        return f.read()
+
+
+def identity(pid: int | str = "self") -> dict[str, str]:
+    """What the kernel lets process ``pid`` do, as ``/proc/PID`` says.
+
+    Its user and group ids and groups, capability sets, no_new_privs and seccomp state,
+    namespaces, control groups, root folder and security label: what a served command
+    would have of the server's instead of its caller's.  A caller whose identity differs
+    from the server's runs the command itself.
+    """
+    proc = f"/proc/{pid}"
+    found = {}
+    for line in _proc(_text, f"{proc}/status").splitlines():
+        name, _, value = line.partition(":")
+        if name in _POWERS:
+            found[name] = " ".join(value.split())
+    for name in _POWERS:
+        found.setdefault(name, "")  # an unreadable status: no field matches the server's
+    try:
+        spaces = sorted(os.listdir(f"{proc}/ns"))
+    except OSError as exc:
+        spaces, found["ns"] = [], f"unreadable: {exc.strerror}"
+    for ns in spaces:
+        found[f"ns/{ns}"] = _proc(os.readlink, f"{proc}/ns/{ns}")
+    found["cgroup"] = _proc(_text, f"{proc}/cgroup")
+    found["root"] = _proc(os.readlink, f"{proc}/root")  # chroot
+    found["label"] = _proc(_text, f"{proc}/attr/current")  # AppArmor, SELinux
+    return found
+
+
+def differs(mine: dict, theirs) -> str | None:
+    """The first item of identity ``theirs`` that is not as in ``mine``, or None."""
+    if not isinstance(theirs, dict):
+        return "identity"
+    for name in sorted(set(mine) | set(theirs)):
+        if mine.get(name) != theirs.get(name):
+            return name
+    return None
 
 
 def connect(path: Path) -> socket.socket | None:
@@ -303,6 +377,7 @@ def forward(argv: list[str]) -> int | None:
     stdin = os.open(os.devnull, os.O_RDONLY) if os.isatty(0) else 0
     request = {
         "argv": argv,
+        "identity": identity(),
         "env": dict(os.environ),
         "streams": [_stream(sys.stdin), _stream(sys.stdout), _stream(sys.stderr)],
         **_process(),

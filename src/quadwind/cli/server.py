@@ -9,6 +9,7 @@ import io
 import os
 import signal
 import socket
+import struct
 import sys
 import threading
 import time
@@ -18,6 +19,8 @@ from .serve import (
     POSIX,
     RELAYED,
     connect,
+    differs,
+    identity,
     key,
     lines,
     private,
@@ -29,6 +32,44 @@ from .serve import (
 POLL_S = 1.0  # how often the server reaps its finished children
 LOOK_S = 5.0  # how often it hashes its files, to stop when they change
 N_FDS = 4  # stdin, stdout, stderr, the working directory
+SO_PEERPIDFD = getattr(socket, "SO_PEERPIDFD", 77)  # Linux 6.5; Python 3.11 lacks the name
+
+
+def _peer(conn: socket.socket) -> dict | None:
+    """The identity of the process at the other end of ``conn``, as the kernel tells it.
+
+    What the caller sends of itself is its word; this is the kernel's account of the
+    process that connected (``SO_PEERCRED``).  None if it cannot be known.
+    """
+    if not hasattr(socket, "SO_PEERCRED"):
+        return None
+    pid = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))[0]
+    if pid <= 0:  # in a pid namespace this one does not see
+        return None
+    try:
+        pidfd = conn.getsockopt(socket.SOL_SOCKET, SO_PEERPIDFD)
+    except OSError:
+        pidfd = -1
+    try:
+        start = _started(pid)
+        found = identity(pid)
+        # the peer may have ended and its pid gone to another process: what was read is
+        # the peer's only if the peer is still there
+        if pidfd >= 0:
+            signal.pidfd_send_signal(pidfd, 0)  # ProcessLookupError once it has ended
+        elif _started(pid) != start:  # older kernels: a pid of another process's since
+            return None
+        return found
+    except OSError:
+        return None
+    finally:
+        if pidfd >= 0:
+            os.close(pidfd)
+
+
+def _started(pid: int) -> str:
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().rsplit(")", 1)[1].split()[19]  # field 22, after the command's name
 
 
 def _warm() -> None:
@@ -283,6 +324,13 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
             conn.close()
             if pid == "stop":
                 break
+            if pid == "declined":
+                print(
+                    f"quadwind serve: a caller whose {argv} is not the server's runs its "
+                    "command itself",
+                    file=out,
+                    flush=True,
+                )
     except KeyboardInterrupt:
         reason = "interrupted"  # Ctrl-C, SIGTERM or SIGHUP
     finally:
@@ -307,7 +355,12 @@ def _still_at(path, inode: int) -> bool:
 
 
 def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
-    """One connection: ``("stop", "")``, ``(child's pid, command line)`` or ``(0, "")``.
+    """One connection: ``("stop", "")``, ``(child's pid, command line)``,
+    ``("declined", what differs)`` or ``(0, "")``.
+
+    A caller the kernel lets do other things than the server (another user or group, other
+    capabilities, namespaces, control group, seccomp filter, root folder or label) is
+    declined: a served command would have the server's powers instead of the caller's.
 
     ``others``: the connections of the children still running, which the new child closes:
     a copy there kept a script whose child ended without a status line (its adoption
@@ -324,6 +377,11 @@ def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
             return "stop", ""
         if len(fds) != N_FDS or not _valid(request):
             return 0, ""
+        own = identity()
+        other = differs(own, request.get("identity")) or differs(own, _peer(conn))
+        if other:
+            conn.sendall(b"declined\n")
+            return "declined", other
         # the child holds Ctrl-C, SIGTERM and SIGHUP until its command can take them
         # (_child): one that came before it had reset the server's handlers made it run the
         # server's own loop and finally (which removes the socket), or an "internal error"
