@@ -41,10 +41,10 @@ def quadwind(*argv, env, cwd, **kw):
 
 
 class Server:
-    def __init__(self):
+    def __init__(self, **env):
         # a short path: a Unix socket's name has a limit of about 100 characters
         self.dir = Path(tempfile.mkdtemp(prefix="qws", dir="/tmp"))
-        self.env = dict(os.environ, QUADWIND_SERVE_DIR=str(self.dir / "sock"))
+        self.env = dict(os.environ, QUADWIND_SERVE_DIR=str(self.dir / "sock"), **env)
         self.env.pop("QUADWIND_SERVER", None)
         self.log = self.dir / "server.log"
         with open(self.log, "w") as log:
@@ -664,6 +664,28 @@ def test_a_caller_that_claims_the_servers_identity_is_still_refused(server, tmp_
     assert not p.stdout.startswith("pid "), p.stdout
     assert len(server.served()) == before
     assert list(locked.iterdir()) == []
+
+
+def test_an_edited_file_the_server_imported_is_not_served_stale(tmp_path):
+    # a module outside the package (pyarrow's parquet/core.py, say) edited in place: the
+    # socket's name does not change, and the server ran the command with the old code
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    hook = lib / "sitecustomize.py"  # imported by every interpreter with lib on its path
+    hook.write_text("WORD = 'old'\n")
+    path = os.pathsep.join(filter(None, [str(lib), os.environ.get("PYTHONPATH")]))
+    s = Server(PYTHONPATH=path, PYTHONDONTWRITEBYTECODE="1")
+    try:
+        listed = quadwind("scenario", "list", env=s.env, cwd=tmp_path)
+        assert listed.returncode == 0 and len(s.served()) == 1, listed.stderr
+        hook.write_text("WORD = 'edited'\n")
+        again = quadwind("scenario", "list", env=s.env, cwd=tmp_path)
+        assert again.returncode == 0 and "paper-s1 " in again.stdout, again.stderr
+        assert len(s.served()) == 1  # run by the script itself
+        assert s.proc.wait(timeout=60) == 0
+        assert f"{hook} changed" in s.log.read_text()
+    finally:
+        s.close()
 
 
 @pytest.mark.parametrize("pidfd", [True, False], ids=["pidfd", "older-kernel"])

@@ -22,6 +22,11 @@ When a command is *not* handed over, the script runs it itself, as without a ser
   and thread-count (``OMP_*``, ``OPENBLAS_*``, ``MKL_*``) variables, which numba and the
   BLAS read once when they are imported.  Editing a file of the package therefore sends the
   next command past the old server, which notices within seconds and stops;
+- a file the server has loaded changed since (a dependency's module edited in place, say
+  pyarrow's ``parquet/core.py``, or a compiled library replaced): the server compares every
+  file of its ``sys.modules`` and every file mapped into it with what it was when loaded
+  before each command (2-3 ms), declines the command and stops.  Files a module merely
+  reads (numba's ``.numba_config.yaml``) are not covered;
 - the caller's process may do other things than the server's: the server compares what
   the kernel says of the caller's process (its pid from ``SO_PEERCRED``, then
   ``/proc/PID``) with its own: user and group ids, groups, capability sets, no_new_privs

@@ -35,6 +35,63 @@ N_FDS = 4  # stdin, stdout, stderr, the working directory
 SO_PEERPIDFD = getattr(socket, "SO_PEERPIDFD", 77)  # Linux 6.5; Python 3.11 lacks the name
 
 
+def _stamp(path: str) -> tuple | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    # the inode and the change time too: a copy that keeps the time (cp -p, rsync -t, a
+    # reinstall) is another file
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
+class Imported:
+    """The files of the modules and libraries this process has loaded, as they were then.
+
+    A command runs the code the server loaded, not what is on disk now.  The socket's
+    name (:func:`quadwind.cli.serve.key`) covers the package's own files; an edit of a
+    dependency in place (pyarrow's ``parquet/core.py``) leaves it as it was, so the server
+    itself compares, before each command, every file of ``sys.modules`` and every file
+    mapped into it (``/proc/self/maps``: the compiled libraries) with what it was when
+    loaded: 2-3 ms for the 800 files of a warm server.
+    """
+
+    def __init__(self) -> None:
+        self.files: dict[str, tuple | None] = {}
+        self._modules = -1
+        self._update()
+
+    def _update(self) -> None:
+        if len(sys.modules) == self._modules:  # nothing imported since: nothing new mapped
+            return
+        self._modules = len(sys.modules)
+        for module in list(sys.modules.values()):
+            path = getattr(module, "__file__", None)
+            if isinstance(path, str):
+                self.files.setdefault(path, _stamp(path))
+        try:
+            with open("/proc/self/maps") as f:
+                maps = f.read().splitlines()
+        except OSError:  # not Linux: the modules' files alone
+            maps = []
+        for line in maps:
+            fields = line.split(maxsplit=5)
+            if len(fields) == 6 and fields[5].startswith("/"):
+                path = fields[5]
+                if path.endswith(" (deleted)"):  # replaced since it was loaded
+                    self.files.setdefault(path[: -len(" (deleted)")], None)
+                else:
+                    self.files.setdefault(path, _stamp(path))
+
+    def changed(self) -> str | None:
+        """The first file that is not as it was when loaded, or None."""
+        self._update()
+        for path, was in self.files.items():
+            if _stamp(path) != was:
+                return path
+        return None
+
+
 def _peer(conn: socket.socket) -> dict | None:
     """The identity of the process at the other end of ``conn``, as the kernel tells it.
 
@@ -264,6 +321,7 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
         )
     print("quadwind serve: loading (numba, the kernels) ...", file=out, flush=True)
     _warm()
+    imported = Imported()
     # A fork copies only the forking thread; a lock another thread holds stays held in the
     # child.  The native threads started here (OpenBLAS's, jemalloc's in pyarrow) are shut
     # down or reset around a fork by their libraries' own handlers, as for multiprocessing's
@@ -307,6 +365,10 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
                         break
                 except OSError:
                     pass
+                changed = imported.changed()
+                if changed:
+                    reason = f"{changed} changed (new commands run without this server)"
+                    break
                 if not _still_at(path, inode):  # nobody can reach it: it would idle for an hour
                     reason = "its socket was removed or taken by another server"
                     break
@@ -315,6 +377,15 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
             except TimeoutError:
                 continue
             last = time.monotonic()
+            changed = imported.changed()
+            if changed:  # the command would run the code loaded before the edit
+                with conn:
+                    try:
+                        conn.sendall(b"stale\n")  # the script runs the command itself
+                    except OSError:
+                        pass
+                reason = f"{changed} changed (new commands run without this server)"
+                break
             pid, argv = _answer(conn, srv, list(children.values()))
             if isinstance(pid, int) and pid > 0:
                 children[pid] = conn  # kept, to report how the child ended (_reap)
