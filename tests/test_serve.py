@@ -693,7 +693,23 @@ def test_the_kernels_account_of_a_peer_of_the_same_identity_matches(monkeypatch,
     from quadwind.cli import server
 
     if not pidfd:  # kernels before 6.5 have no SO_PEERPIDFD: the start time guards the pid
-        monkeypatch.setattr(server, "SO_PEERPIDFD", 0x7FFF)
+        monkeypatch.setattr(server, "SO_PEERPIDFD", None)
     ours, theirs = socket.socketpair()
     with ours, theirs:
         assert srv.differs(srv.identity(), server._peer(ours)) is None
+
+
+def test_where_the_kernel_names_no_peer_a_caller_is_still_served(monkeypatch, tmp_path):
+    # macOS and the BSDs have no SO_PEERCRED and no /proc: there the user is the guard, and
+    # a server that asked the kernel for the peer's identity declined every command
+    monkeypatch.delattr(socket, "SO_PEERCRED")
+    err = tmp_path / "err"
+    fds = [0, os.open(os.devnull, os.O_WRONLY), os.open(err, os.O_WRONLY | os.O_CREAT, 0o600)]
+    fds.append(os.open(tmp_path, os.O_RDONLY))
+    script = _Script(_request(["models"]), fds)
+    for fd in fds[1:]:
+        os.close(fd)
+    assert next(script.reply) == f"pid {script.pid}"
+    script.sock.sendall(b"go\n")
+    assert list(script.reply) == ["exit 0"], err.read_text()
+    assert script.status() == 0

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import os
+import platform
 import signal
 import socket
 import struct
@@ -32,7 +33,11 @@ from .serve import (
 POLL_S = 1.0  # how often the server reaps its finished children
 LOOK_S = 5.0  # how often it hashes its files, to stop when they change
 N_FDS = 4  # stdin, stdout, stderr, the working directory
-SO_PEERPIDFD = getattr(socket, "SO_PEERPIDFD", 77)  # Linux 6.5; Python 3.11 lacks the name
+# Linux 6.5; Python 3.11 lacks the name.  77 where the architecture takes the generic
+# numbers (elsewhere another option's, whose int would be closed as a descriptor)
+SO_PEERPIDFD = getattr(socket, "SO_PEERPIDFD", None)
+if SO_PEERPIDFD is None and platform.machine() in ("x86_64", "i686", "aarch64", "riscv64"):
+    SO_PEERPIDFD = 77
 
 
 def _stamp(path: str) -> tuple | None:
@@ -98,13 +103,11 @@ def _peer(conn: socket.socket) -> dict | None:
     What the caller sends of itself is its word; this is the kernel's account of the
     process that connected (``SO_PEERCRED``).  None if it cannot be known.
     """
-    if not hasattr(socket, "SO_PEERCRED"):
-        return None
     pid = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))[0]
     if pid <= 0:  # in a pid namespace this one does not see
         return None
     try:
-        pidfd = conn.getsockopt(socket.SOL_SOCKET, SO_PEERPIDFD)
+        pidfd = -1 if SO_PEERPIDFD is None else conn.getsockopt(socket.SOL_SOCKET, SO_PEERPIDFD)
     except OSError:
         pidfd = -1
     try:
@@ -449,7 +452,9 @@ def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
         if len(fds) != N_FDS or not _valid(request):
             return 0, ""
         own = identity()
-        other = differs(own, request.get("identity")) or differs(own, _peer(conn))
+        # not Linux: no /proc, no SO_PEERCRED, nothing to compare (the user is the guard)
+        theirs = _peer(conn) if hasattr(socket, "SO_PEERCRED") else own
+        other = differs(own, request.get("identity")) or differs(own, theirs)
         if other:
             conn.sendall(b"declined\n")
             return "declined", other
