@@ -713,3 +713,40 @@ def test_where_the_kernel_names_no_peer_a_caller_is_still_served(monkeypatch, tm
     script.sock.sendall(b"go\n")
     assert list(script.reply) == ["exit 0"], err.read_text()
     assert script.status() == 0
+
+
+def test_a_replaced_compiled_library_is_a_changed_file_and_shared_memory_is_not(tmp_path):
+    # a library loaded without a module (libarrow, LLVM: ctypes, the dynamic linker) is
+    # known only from the process's mappings; a shared anonymous mapping shows there as
+    # "/dev/zero (deleted)", which is no replaced file
+    import ctypes
+    import mmap
+
+    from quadwind.cli import server
+
+    libm = _loaded("libm.so")  # the interpreter's own
+    if libm is None:
+        pytest.skip("no libm.so is mapped into this interpreter")
+    lib = tmp_path / "libcopy.so"
+    shutil.copy(libm, lib)
+    ctypes.CDLL(str(lib))
+    shared = mmap.mmap(-1, 4096, flags=mmap.MAP_SHARED)
+    try:
+        imported = server.Imported()
+        assert str(lib) in imported.files
+        assert imported.changed() is None
+        new = tmp_path / "libnew.so"
+        shutil.copy(lib, new)
+        new.replace(lib)  # as an installer replaces it
+        assert imported.changed() == str(lib)
+    finally:
+        shared.close()
+
+
+def _loaded(name: str) -> str | None:
+    """The path of a library of this name mapped into this process."""
+    for line in Path("/proc/self/maps").read_text().splitlines():
+        path = line.split(maxsplit=5)[-1]
+        if f"/{name}" in path and path.startswith("/"):
+            return path.split(" (deleted)")[0]
+    return None

@@ -81,7 +81,8 @@ class Imported:
             maps = []
         for line in maps:
             fields = line.split(maxsplit=5)
-            if len(fields) == 6 and fields[5].startswith("/"):
+            # a shared anonymous mapping is "/dev/zero (deleted)": no file of code
+            if len(fields) == 6 and fields[5].startswith("/") and not fields[5].startswith("/dev/"):
                 path = fields[5]
                 if path.endswith(" (deleted)"):  # replaced since it was loaded
                     self.files.setdefault(path[: -len(" (deleted)")], None)
