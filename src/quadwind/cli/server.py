@@ -430,8 +430,10 @@ def _still_at(path, inode: int) -> bool:
 
 
 def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
-    """One connection: ``("stop", "")``, ``(child's pid, command line)``,
-    ``("declined", what differs)`` or ``(0, "")``.
+    """Answer one connection; what came of it.
+
+    ``("stop", "")``, ``(child's pid, command line)``, ``("declined", what differs)`` or
+    ``(0, "")``.
 
     A caller the kernel lets do other things than the server (another user or group, other
     capabilities, namespaces, control group, seccomp filter, root folder or label) is
