@@ -6,7 +6,9 @@ Each test talks to a real server process through the ``quadwind`` script's own e
 
 from __future__ import annotations
 
+import json
 import os
+import shlex
 import shutil
 import signal
 import socket
@@ -39,10 +41,10 @@ def quadwind(*argv, env, cwd, **kw):
 
 
 class Server:
-    def __init__(self):
+    def __init__(self, **env):
         # a short path: a Unix socket's name has a limit of about 100 characters
         self.dir = Path(tempfile.mkdtemp(prefix="qws", dir="/tmp"))
-        self.env = dict(os.environ, QUADWIND_SERVE_DIR=str(self.dir / "sock"))
+        self.env = dict(os.environ, QUADWIND_SERVE_DIR=str(self.dir / "sock"), **env)
         self.env.pop("QUADWIND_SERVER", None)
         self.log = self.dir / "server.log"
         with open(self.log, "w") as log:
@@ -346,6 +348,7 @@ def test_import_quadwind_loads_neither_numpy_nor_numba():
 def _request(argv, **over) -> dict:
     return {
         "argv": argv,
+        "identity": srv.identity(),
         "env": dict(os.environ),
         "streams": [{}, {}, {}],
         "umask": 0o022,
@@ -541,3 +544,209 @@ def test_a_reset_connection_is_a_missing_status_not_a_traceback(capsys):
         for sig, handler in saved.items():
             signal.signal(sig, handler)
     assert code == 1 and "ended without an exit status" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------
+# a served command has the caller's powers, no more: a caller the kernel confines otherwise
+# than the server runs the command itself
+
+TINY = ["--set", "simulation.duration=0.01", "--quiet"]
+
+
+def _tool(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        pytest.skip(f"{name} is not installed (.ci/run installs it)")
+    if os.geteuid() != 0:
+        pytest.skip(f"{name} confines a caller here only when the tests run as root")
+    return path
+
+
+def _quadwind_line(*argv) -> str:
+    return shlex.join([sys.executable, "-m", "quadwind", *argv])
+
+
+def test_a_caller_without_a_capability_of_the_server_runs_the_command_itself(server, tmp_path):
+    # without cap_dac_override, root may not write into another user's folder; the server's
+    # child, with every capability, wrote there
+    capsh = _tool("capsh")
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o755)
+    os.chown(locked, 1001, 1001)
+    before = len(server.served())
+    line = _quadwind_line("run", "paper-s1", *TINY, "--out", str(locked / "out"))
+    p = subprocess.run(
+        [capsh, "--drop=cap_dac_override", "--", "-c", line],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert len(server.served()) == before, p.stderr
+    assert p.returncode != 0 and "Permission denied" in p.stderr, p.stderr
+    assert list(locked.iterdir()) == []
+
+
+def test_a_caller_of_another_group_runs_the_command_itself(server, tmp_path):
+    # its files are of the caller's group, as the command's own process writes them (the
+    # server's child wrote root:root)
+    setpriv = _tool("setpriv")
+    before = len(server.served())
+    p = subprocess.run(
+        [setpriv, "--regid", "1001", "--clear-groups", sys.executable, "-m", "quadwind"]
+        + ["run", "paper-s1", *TINY, "--out", "out"],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert len(server.served()) == before
+    written = [f for f in (tmp_path / "out").rglob("*") if f.is_file()]
+    assert written and {f.stat().st_gid for f in written} == {1001}
+
+
+def test_a_caller_in_another_network_namespace_runs_the_command_itself(server, tmp_path):
+    # unshare -n: the server's child was in the host's network, loopback and all
+    unshare = _tool("unshare")
+    probe = "import socket; socket.create_connection(('127.0.0.1', 9), 1)"
+    host = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    confined = subprocess.run(
+        [unshare, "-n", sys.executable, "-c", probe], capture_output=True, text=True
+    )
+    assert "Network is unreachable" in confined.stderr, (host.stderr, confined.stderr)
+    before = len(server.served())
+    p = subprocess.run(
+        [unshare, "-n", sys.executable, "-m", "quadwind", "scenario", "list"],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0 and "paper-s1 " in p.stdout, p.stderr
+    assert len(server.served()) == before
+
+
+def test_a_caller_that_claims_the_servers_identity_is_still_refused(server, tmp_path):
+    # the identity a caller sends is its word; the kernel's account of its process decides
+    capsh = _tool("capsh")
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o755)
+    os.chown(locked, 1001, 1001)
+    # this process's identity: the server's
+    request = _request(["run", "paper-s1", *TINY, "--out", str(locked / "out")])
+    (path,) = Path(server.env["QUADWIND_SERVE_DIR"]).glob("*.sock")
+    liar = tmp_path / "liar.py"
+    liar.write_text(
+        "import json, os, sys\n"
+        "from quadwind.cli import serve as srv\n"
+        f"s = srv.connect(__import__('pathlib').Path({str(path)!r}))\n"
+        "fds = [os.open(os.devnull, os.O_RDONLY), 1, 2, os.open('.', os.O_RDONLY)]\n"
+        f"srv.send(s, json.loads({json.dumps(json.dumps(request))}), fds)\n"
+        "first = next(srv.lines(s), '')\n"
+        "if first.startswith('pid '):\n"
+        "    s.sendall(b'go\\n')\n"
+        "print(first, *srv.lines(s))\n"
+    )
+    before = len(server.served())
+    p = subprocess.run(
+        [capsh, "--drop=cap_dac_override", "--", "-c", shlex.join([sys.executable, str(liar)])],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    assert not p.stdout.startswith("pid "), p.stdout
+    assert len(server.served()) == before
+    assert list(locked.iterdir()) == []
+
+
+def test_an_edited_file_the_server_imported_is_not_served_stale(tmp_path):
+    # a module outside the package (pyarrow's parquet/core.py, say) edited in place: the
+    # socket's name does not change, and the server ran the command with the old code
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    hook = lib / "sitecustomize.py"  # imported by every interpreter with lib on its path
+    hook.write_text("WORD = 'old'\n")
+    path = os.pathsep.join(filter(None, [str(lib), os.environ.get("PYTHONPATH")]))
+    s = Server(PYTHONPATH=path, PYTHONDONTWRITEBYTECODE="1")
+    try:
+        listed = quadwind("scenario", "list", env=s.env, cwd=tmp_path)
+        assert listed.returncode == 0 and len(s.served()) == 1, listed.stderr
+        hook.write_text("WORD = 'edited'\n")
+        again = quadwind("scenario", "list", env=s.env, cwd=tmp_path)
+        assert again.returncode == 0 and "paper-s1 " in again.stdout, again.stderr
+        assert len(s.served()) == 1  # run by the script itself
+        assert s.proc.wait(timeout=60) == 0
+        assert f"{hook} changed" in s.log.read_text()
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("pidfd", [True, False], ids=["pidfd", "older-kernel"])
+def test_the_kernels_account_of_a_peer_of_the_same_identity_matches(monkeypatch, pidfd):
+    from quadwind.cli import server
+
+    if not pidfd:  # kernels before 6.5 have no SO_PEERPIDFD: the start time guards the pid
+        monkeypatch.setattr(server, "SO_PEERPIDFD", None)
+    ours, theirs = socket.socketpair()
+    with ours, theirs:
+        assert srv.differs(srv.identity(), server._peer(ours)) is None
+
+
+def test_where_the_kernel_names_no_peer_a_caller_is_still_served(monkeypatch, tmp_path):
+    # macOS and the BSDs have no SO_PEERCRED and no /proc: there the user is the guard, and
+    # a server that asked the kernel for the peer's identity declined every command
+    monkeypatch.delattr(socket, "SO_PEERCRED")
+    err = tmp_path / "err"
+    fds = [0, os.open(os.devnull, os.O_WRONLY), os.open(err, os.O_WRONLY | os.O_CREAT, 0o600)]
+    fds.append(os.open(tmp_path, os.O_RDONLY))
+    script = _Script(_request(["models"]), fds)
+    for fd in fds[1:]:
+        os.close(fd)
+    assert next(script.reply) == f"pid {script.pid}"
+    script.sock.sendall(b"go\n")
+    assert list(script.reply) == ["exit 0"], err.read_text()
+    assert script.status() == 0
+
+
+def test_a_replaced_compiled_library_is_a_changed_file_and_shared_memory_is_not(tmp_path):
+    # a library loaded without a module (libarrow, LLVM: ctypes, the dynamic linker) is
+    # known only from the process's mappings; a shared anonymous mapping shows there as
+    # "/dev/zero (deleted)", which is no replaced file
+    import ctypes
+    import mmap
+
+    from quadwind.cli import server
+
+    libm = _loaded("libm.so")  # the interpreter's own
+    if libm is None:
+        pytest.skip("no libm.so is mapped into this interpreter")
+    lib = tmp_path / "libcopy.so"
+    shutil.copy(libm, lib)
+    ctypes.CDLL(str(lib))
+    shared = mmap.mmap(-1, 4096, flags=mmap.MAP_SHARED)
+    try:
+        imported = server.Imported()
+        assert str(lib) in imported.files
+        assert imported.changed() is None
+        new = tmp_path / "libnew.so"
+        shutil.copy(lib, new)
+        new.replace(lib)  # as an installer replaces it
+        assert imported.changed() == str(lib)
+    finally:
+        shared.close()
+
+
+def _loaded(name: str) -> str | None:
+    """The path of a library of this name mapped into this process."""
+    for line in Path("/proc/self/maps").read_text().splitlines():
+        path = line.split(maxsplit=5)[-1]
+        if f"/{name}" in path and path.startswith("/"):
+            return path.split(" (deleted)")[0]
+    return None

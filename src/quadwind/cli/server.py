@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import io
 import os
+import platform
 import signal
 import socket
+import struct
 import sys
 import threading
 import time
@@ -18,6 +20,8 @@ from .serve import (
     POSIX,
     RELAYED,
     connect,
+    differs,
+    identity,
     key,
     lines,
     private,
@@ -29,6 +33,104 @@ from .serve import (
 POLL_S = 1.0  # how often the server reaps its finished children
 LOOK_S = 5.0  # how often it hashes its files, to stop when they change
 N_FDS = 4  # stdin, stdout, stderr, the working directory
+# Linux 6.5; Python 3.11 lacks the name.  77 where the architecture takes the generic
+# numbers (elsewhere another option's, whose int would be closed as a descriptor)
+SO_PEERPIDFD = getattr(socket, "SO_PEERPIDFD", None)
+if SO_PEERPIDFD is None and platform.machine() in ("x86_64", "i686", "aarch64", "riscv64"):
+    SO_PEERPIDFD = 77
+
+
+def _stamp(path: str) -> tuple | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    # the inode and the change time too: a copy that keeps the time (cp -p, rsync -t, a
+    # reinstall) is another file
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
+class Imported:
+    """The files of the modules and libraries this process has loaded, as they were then.
+
+    A command runs the code the server loaded, not what is on disk now.  The socket's
+    name (:func:`quadwind.cli.serve.key`) covers the package's own files; an edit of a
+    dependency in place (pyarrow's ``parquet/core.py``) leaves it as it was, so the server
+    itself compares, before each command, every file of ``sys.modules`` and every file
+    mapped into it (``/proc/self/maps``: the compiled libraries) with what it was when
+    loaded: 2-3 ms for the 800 files of a warm server.
+    """
+
+    def __init__(self) -> None:
+        self.files: dict[str, tuple | None] = {}
+        self._modules = -1
+        self._update()
+
+    def _update(self) -> None:
+        if len(sys.modules) == self._modules:  # nothing imported since: nothing new mapped
+            return
+        self._modules = len(sys.modules)
+        for module in list(sys.modules.values()):
+            path = getattr(module, "__file__", None)
+            if isinstance(path, str):
+                self.files.setdefault(path, _stamp(path))
+        try:
+            with open("/proc/self/maps") as f:
+                maps = f.read().splitlines()
+        except OSError:  # not Linux: the modules' files alone
+            maps = []
+        for line in maps:
+            fields = line.split(maxsplit=5)
+            # a shared anonymous mapping is "/dev/zero (deleted)": no file of code
+            if len(fields) == 6 and fields[5].startswith("/") and not fields[5].startswith("/dev/"):
+                path = fields[5]
+                if path.endswith(" (deleted)"):  # replaced since it was loaded
+                    self.files.setdefault(path[: -len(" (deleted)")], None)
+                else:
+                    self.files.setdefault(path, _stamp(path))
+
+    def changed(self) -> str | None:
+        """The first file that is not as it was when loaded, or None."""
+        self._update()
+        for path, was in self.files.items():
+            if _stamp(path) != was:
+                return path
+        return None
+
+
+def _peer(conn: socket.socket) -> dict | None:
+    """The identity of the process at the other end of ``conn``, as the kernel tells it.
+
+    What the caller sends of itself is its word; this is the kernel's account of the
+    process that connected (``SO_PEERCRED``).  None if it cannot be known.
+    """
+    pid = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))[0]
+    if pid <= 0:  # in a pid namespace this one does not see
+        return None
+    try:
+        pidfd = -1 if SO_PEERPIDFD is None else conn.getsockopt(socket.SOL_SOCKET, SO_PEERPIDFD)
+    except OSError:
+        pidfd = -1
+    try:
+        start = _started(pid)
+        found = identity(pid)
+        # the peer may have ended and its pid gone to another process: what was read is
+        # the peer's only if the peer is still there
+        if pidfd >= 0:
+            signal.pidfd_send_signal(pidfd, 0)  # ProcessLookupError once it has ended
+        elif _started(pid) != start:  # older kernels: a pid of another process's since
+            return None
+        return found
+    except OSError:
+        return None
+    finally:
+        if pidfd >= 0:
+            os.close(pidfd)
+
+
+def _started(pid: int) -> str:
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().rsplit(")", 1)[1].split()[19]  # field 22, after the command's name
 
 
 def _warm() -> None:
@@ -223,6 +325,7 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
         )
     print("quadwind serve: loading (numba, the kernels) ...", file=out, flush=True)
     _warm()
+    imported = Imported()
     # A fork copies only the forking thread; a lock another thread holds stays held in the
     # child.  The native threads started here (OpenBLAS's, jemalloc's in pyarrow) are shut
     # down or reset around a fork by their libraries' own handlers, as for multiprocessing's
@@ -266,6 +369,10 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
                         break
                 except OSError:
                     pass
+                changed = imported.changed()
+                if changed:
+                    reason = f"{changed} changed (new commands run without this server)"
+                    break
                 if not _still_at(path, inode):  # nobody can reach it: it would idle for an hour
                     reason = "its socket was removed or taken by another server"
                     break
@@ -274,6 +381,15 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
             except TimeoutError:
                 continue
             last = time.monotonic()
+            changed = imported.changed()
+            if changed:  # the command would run the code loaded before the edit
+                with conn:
+                    try:
+                        conn.sendall(b"stale\n")  # the script runs the command itself
+                    except OSError:
+                        pass
+                reason = f"{changed} changed (new commands run without this server)"
+                break
             pid, argv = _answer(conn, srv, list(children.values()))
             if isinstance(pid, int) and pid > 0:
                 children[pid] = conn  # kept, to report how the child ended (_reap)
@@ -283,6 +399,13 @@ def serve(idle_minutes: float = 60.0, stream=None) -> int:
             conn.close()
             if pid == "stop":
                 break
+            if pid == "declined":
+                print(
+                    f"quadwind serve: a caller whose {argv} is not the server's runs its "
+                    "command itself",
+                    file=out,
+                    flush=True,
+                )
     except KeyboardInterrupt:
         reason = "interrupted"  # Ctrl-C, SIGTERM or SIGHUP
     finally:
@@ -307,7 +430,14 @@ def _still_at(path, inode: int) -> bool:
 
 
 def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
-    """One connection: ``("stop", "")``, ``(child's pid, command line)`` or ``(0, "")``.
+    """Answer one connection; what came of it.
+
+    ``("stop", "")``, ``(child's pid, command line)``, ``("declined", what differs)`` or
+    ``(0, "")``.
+
+    A caller the kernel lets do other things than the server (another user or group, other
+    capabilities, namespaces, control group, seccomp filter, root folder or label) is
+    declined: a served command would have the server's powers instead of the caller's.
 
     ``others``: the connections of the children still running, which the new child closes:
     a copy there kept a script whose child ended without a status line (its adoption
@@ -324,6 +454,13 @@ def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
             return "stop", ""
         if len(fds) != N_FDS or not _valid(request):
             return 0, ""
+        own = identity()
+        # not Linux: no /proc, no SO_PEERCRED, nothing to compare (the user is the guard)
+        theirs = _peer(conn) if hasattr(socket, "SO_PEERCRED") else own
+        other = differs(own, request.get("identity")) or differs(own, theirs)
+        if other:
+            conn.sendall(b"declined\n")
+            return "declined", other
         # the child holds Ctrl-C, SIGTERM and SIGHUP until its command can take them
         # (_child): one that came before it had reset the server's handlers made it run the
         # server's own loop and finally (which removes the socket), or an "internal error"
