@@ -283,6 +283,56 @@ def _signature(fn, args):
         return None
 
 
+_ready: set = set()
+
+
+def prepare(fn, args) -> tuple[float, str]:
+    """Give ``fn`` (a generated kernel) machine code for the types of ``args``, before the call.
+
+    A first call compiles the kernel (or loads it from numba's cache) and then flies, in one
+    wall time; compiled here first, the compile is timed apart from the flight.  It is the
+    compile the call would make (numba's ``compile`` of the types the call computes), so the
+    machine code, and every number it gives, is the same.
+
+    Parameters
+    ----------
+    fn : numba dispatcher
+        A generated kernel (:func:`flight_kernel`), or a plain function under
+        ``NUMBA_DISABLE_JIT=1``.
+    args : tuple
+        The call's arguments.
+
+    Returns
+    -------
+    seconds : float
+        The time spent compiling or loading; 0 if nothing had to be.
+    how : str
+        ``"compiled"``, ``"loaded"`` (from numba's cache) or ``""`` (in memory already, JIT
+        off, or arguments numba cannot type, which the call itself reports in context).
+    """
+    if not hasattr(fn, "overloads"):
+        return 0.0, ""
+    # once per process and signature, like is_compiled: numba's types cost ~2.5 ms a call
+    known = (id(fn), _fingerprints(args))
+    if known in _ready:
+        return 0.0, ""
+    sig = _signature(fn, args)
+    if sig is None:
+        return 0.0, ""
+    if sig in fn.overloads:
+        _ready.add(known)
+        return 0.0, ""
+    from numba.core import entrypoints
+
+    entrypoints.init_all()  # what numba does before a call's own compile
+    misses = fn.stats.cache_misses.get(sig, 0)
+    t0 = time.perf_counter()
+    fn.compile(sig)
+    spent = time.perf_counter() - t0
+    _ready.add(known)
+    return spent, "compiled" if fn.stats.cache_misses.get(sig, 0) > misses else "loaded"
+
+
 @contextmanager
 def compile_guard(fn, args=None):
     """Hold a lock shared between processes while ``fn`` (a generated kernel) compiles.

@@ -171,6 +171,9 @@ def run_meta(result: Result, extra: dict | None = None, command: str = "") -> di
         "dt": cfg.simulation.dt,
         "duration": cfg.simulation.duration,
         "wall_time_s": round(result.wall_time, 6),
+        # the compile apart: a first flight of a combination is mostly its compile
+        "compile_s": round(result.timing.get("compile_s", 0.0), 6),
+        "flight_s": round(result.timing.get("flight_s", result.wall_time), 6),
         "python": platform.python_version(),
         "numpy": np.__version__,
         "numba": numba.__version__,

@@ -30,6 +30,7 @@ from .dispatch import (
     compile_guard,
     flight_kernel,
     is_compiled,
+    prepare,
 )
 from .kernels import log as log_mod
 from .kernels.attitude import feedforward_state
@@ -481,6 +482,11 @@ class Result:
     ``velocity``, ``quaternion`` (N, 4), ``euler`` (roll, pitch, yaw), ``rates``,
     ``rotor_speeds`` (N, n), ``aero_force`` and ``aero_moment`` (body), ``wind_body``,
     ``desired_position``, ``D`` (E) and ``T`` (body).
+
+    ``wall_time`` is the run's seconds; ``timing`` splits them for :func:`simulate`'s runs:
+    ``compile_s``, the flight kernel's compile or cache load (0 when it was in memory),
+    ``compile`` (``"compiled"``, ``"loaded"`` or ``""``) and ``flight_s``, the rest, the
+    flight's own time.
     """
 
     data: np.ndarray
@@ -489,6 +495,7 @@ class Result:
     wall_time: float = 0.0
     meta: dict = field(default_factory=dict)
     schema: tuple = ()  # (name, unit, description) of every column; default: the config's
+    timing: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not self.schema:
@@ -698,6 +705,7 @@ def run_kernel(
     log: np.ndarray | None = None,
     angles: bool = True,
     args: KernelArgs | None = None,
+    timing: dict | None = None,
 ):
     """Run the kernel for ``cfg``; return ``(log_rows, status)``. Releases the GIL.
 
@@ -709,6 +717,10 @@ def run_kernel(
     that keeps only the metrics (a batch); every other column is the same, bit for bit.
     ``args``: ``kernel_args(cfg, angles)`` built already (a batch whose runs differ only in
     their seed); the kernel does not write into them.
+    ``timing``: a dict that gets ``compile_s``, the seconds spent compiling the kernel for
+    this call's types or loading it from numba's cache (waiting for another process's
+    compile of it included; 0 when it was in memory), ``compile`` (``"compiled"``,
+    ``"loaded"`` or ``""``) and ``kernel_s``, the compiled flight's own seconds.
     """
     if args is None:
         args = kernel_args(cfg, angles)
@@ -721,11 +733,18 @@ def run_kernel(
     if users:  # the kernel writes a row's time last: a row with its time is whole
         log[:, 0] = math.nan
     call = (*args, rng, nbuf, log)
+    t0 = time.perf_counter()
     with compile_guard(fn, call):  # another process compiling: wait
         announce_if_compiling(fn, args=call)
         try:
             with plugins.compiling(specs):
+                _, how = prepare(fn, call)
+                t1 = time.perf_counter()
                 code, nrow, fail_time = fn(*call)
+            if timing is not None:
+                timing["compile_s"] = t1 - t0 if how else 0.0
+                timing["compile"] = how
+                timing["kernel_s"] = time.perf_counter() - t1
         except plugins.RaisedInFlight as exc:
             if not is_compiled(fn, call):  # raised while compiling: not a flight
                 raise
@@ -735,6 +754,48 @@ def run_kernel(
             last = float(log[nrow - 1, 0]) if nrow else 0.0
             return log[:nrow], Status("error", last, str(exc))
     return log[:nrow], status_of(code, fail_time)
+
+
+def kernel_call(cfg: Config, args: KernelArgs | None = None) -> tuple:
+    """``cfg``'s flight kernel and arguments of its types, for a compile without a flight.
+
+    The log is one row: numba's type of an array is its element type, rank and layout, not
+    its length, so the kernel compiled for it is the one every flight of ``cfg`` calls.
+    """
+    if args is None:
+        args = kernel_args(cfg)
+    log = np.empty((1, args.lay.ncol))
+    return flight_kernel(cfg), (*args, *turbulence_rng(cfg), log)
+
+
+def compile_kernel(cfg: Config, args: KernelArgs | None = None, announce: bool = True) -> dict:
+    """Compile ``cfg``'s flight kernel (or load it from the cache) without flying.
+
+    Parameters
+    ----------
+    cfg : Config
+        A validated configuration; its models and its switches (rotor count, gusts, faults)
+        decide which kernel and which of its signatures.
+    args : KernelArgs, optional
+        ``kernel_args(cfg)`` built already.
+    announce : bool
+        Say on stderr that a compile starts (:func:`quadwind.dispatch.announce_if_compiling`).
+
+    Returns
+    -------
+    dict
+        ``compile_s`` (0 when the kernel was in memory) and ``compile`` (``"compiled"``,
+        ``"loaded"`` or ``""``), as :func:`run_kernel`'s ``timing``.
+    """
+    fn, call = kernel_call(cfg, args)
+    specs = [cfg.selected(f) for f in FLIGHT_FAMILIES]
+    t0 = time.perf_counter()
+    with compile_guard(fn, call):  # another process compiling it: wait, then load
+        if announce:
+            announce_if_compiling(fn, args=call)
+        with plugins.compiling(specs):
+            _, how = prepare(fn, call)
+    return {"compile_s": time.perf_counter() - t0 if how else 0.0, "compile": how}
 
 
 def simulate(config: Config, *, seed: int | None = None) -> Result:
@@ -761,6 +822,12 @@ def simulate(config: Config, *, seed: int | None = None) -> Result:
         config = config.replace(**{"simulation.seed": whole_number("seed", seed)})
     check_memory(config)  # a clear refusal, not a MemoryError from the log allocation
     t0 = time.perf_counter()
-    data, status = run_kernel(config)
+    timing: dict = {}
+    data, status = run_kernel(config, timing=timing)
     wall = time.perf_counter() - t0
-    return Result(data=data, config=config, status=status, wall_time=wall)
+    timing = {
+        "compile_s": timing.get("compile_s", 0.0),
+        "compile": timing.get("compile", ""),
+        "flight_s": wall - timing.get("compile_s", 0.0),
+    }
+    return Result(data=data, config=config, status=status, wall_time=wall, timing=timing)

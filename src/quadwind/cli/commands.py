@@ -56,16 +56,38 @@ def run(args, command: str) -> int:
     res = simulate(cfg)
     write_run(Path(args.out), res, fmt=args.format, force=args.force, command=command)
     if not args.quiet:
+        flown = res.timing.get("flight_s", res.wall_time)
         print(
-            f"{res._label()}: {len(res)} rows in {res.wall_time:.3f} s -> {args.out} "
+            f"{res._label()}: {len(res)} rows in {flown:.3f} s -> {args.out} "
             "(timeseries, config.toml, meta.json, metrics.json)"
         )
+        said = compile_line(res.timing)
+        if said:
+            print(f"  {said}")
         for line in res.headline():
             print(f"  {line}")
     if not res.status.ok:
         print(f"quadwind: run {res.status}", file=sys.stderr)
         return EXIT_DIVERGED
     return 0
+
+
+#: A load from numba's cache shorter than this goes unsaid: it is part of every start-up.
+NOTICEABLE_LOAD_S = 0.5
+
+
+def compile_line(timing: dict, what: str = "the flight kernel") -> str:
+    """The line that says what a command's compile cost, or "" if it cost nothing noticeable.
+
+    A first flight of a model combination is mostly its compile (see docs/performance.md);
+    said apart, the flight's own time stays comparable with every later run's.
+    """
+    spent = timing.get("compile_s", 0.0)
+    if timing.get("compile") == "compiled":
+        return f"compiled {what} in {spent:.1f} s (once for this combination of models)"
+    if timing.get("compile") == "loaded" and spent > NOTICEABLE_LOAD_S:
+        return f"{what} loaded from cache in {spent:.1f} s"
+    return ""
 
 
 def scenario(args, command: str) -> int:
@@ -335,10 +357,14 @@ def batch(args, command: str) -> int:
     bar.close()
     write_batch(args.out, cfg, res, force=args.force, command=command)
     bad = np.flatnonzero(res.metrics["status"] != "ok")
+    flown = res.timing.get("flight_s", res.wall_time)
     print(
-        f"{args.runs} runs in {res.wall_time:.2f} s ({args.runs / res.wall_time:.1f} runs/s), "
+        f"{args.runs} runs in {flown:.2f} s ({args.runs / flown:.1f} runs/s), "
         f"{len(bad)} not ok -> {args.out}/runs.parquet"
     )
+    said = compile_line(res.timing)
+    if said:
+        print(f"  {said}")
     if len(bad):
         print(f"quadwind: {not_ok_summary(res.metrics, bad)}", file=sys.stderr)
     # a batch none of whose flights finished diverged as a whole; some not ok is a result,

@@ -31,7 +31,7 @@ import platform
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,7 +39,16 @@ from .. import memory
 from .. import metrics as metrics_mod
 from ..config import Config, ConfigError, with_values
 from ..schema import whole_number
-from ..sim import Result, Status, columns, freeze_model, kernel_args, n_log_rows, run_kernel
+from ..sim import (
+    Result,
+    Status,
+    columns,
+    compile_kernel,
+    freeze_model,
+    kernel_args,
+    n_log_rows,
+    run_kernel,
+)
 
 #: The most runs one batch (or one study) may plan: beyond, the per-run results alone
 #: (about 400 bytes a run) and the planning time stop being small; split the work.
@@ -113,6 +122,9 @@ class BatchResult:
     ``wall_time`` and every dispersed parameter to an array of length ``n_runs``.
     ``timeseries`` holds one decimated :class:`~quadwind.sim.Result` per run if asked
     (each carries its run's config); nothing else per run is kept, so memory stays bounded.
+    ``timing`` splits ``wall_time`` into ``compile_s`` (the flight kernel's compiles and
+    cache loads, 0 when it was in memory) and ``flight_s`` (the rest), with ``compile`` as
+    :class:`~quadwind.sim.Result`'s.
     """
 
     metrics: dict
@@ -120,6 +132,7 @@ class BatchResult:
     seed: int
     wall_time: float
     timeseries: list | None = None
+    timing: dict = field(default_factory=dict)
 
     def __repr__(self) -> str:
         # the dataclass repr printed every metric's array: one line that says what is here
@@ -277,7 +290,10 @@ def simulate_batch(
         if buf is None or buf.shape[0] < nrows:
             buf = local.buf = np.empty((nrows, ncol))
         # the metrics do not read the Euler angles: a batch that keeps no series skips them
-        data, status = run_kernel(cfg, log=buf, angles=kept is not None, args=shared)
+        timing: dict = {}
+        data, status = run_kernel(cfg, log=buf, angles=kept is not None, args=shared, timing=timing)
+        if timing.get("compile"):  # a dispersed draw that changes the kernel's types
+            compiles.append(timing["compile_s"])
         res = Result(data=data, config=cfg, status=status)
         m = metrics_mod.of_result(res)
         m["reason"] = status.reason
@@ -294,6 +310,10 @@ def simulate_batch(
             progress(1)
 
     t0 = time.perf_counter()
+    # compiled before the threads start, its time apart: the other threads' first flights
+    # waited for it, and their wait counted as flight time
+    first = compile_kernel(config, args=shared)
+    compiles = [first["compile_s"]]
     if threads == 1:
         for i in range(n_runs):
             run_and_report(i)
@@ -303,7 +323,19 @@ def simulate_batch(
             for lo in range(0, n_runs, _WINDOW * threads):
                 list(ex.map(run_and_report, range(lo, min(n_runs, lo + _WINDOW * threads))))
     wall = time.perf_counter() - t0
-    return BatchResult(metrics=out, n_runs=n_runs, seed=seed, wall_time=wall, timeseries=kept)
+    spent = float(sum(compiles))
+    return BatchResult(
+        metrics=out,
+        n_runs=n_runs,
+        seed=seed,
+        wall_time=wall,
+        timeseries=kept,
+        timing={
+            "compile_s": spent,
+            "compile": "compiled" if len(compiles) > 1 else first["compile"],
+            "flight_s": wall - spent,
+        },
+    )
 
 
 def write_batch(out, cfg: Config, res: BatchResult, force: bool = False, command: str = "") -> None:
@@ -330,6 +362,8 @@ def write_batch(out, cfg: Config, res: BatchResult, force: bool = False, command
         "models": {f: cfg.selected(f).name for f in MODEL_FAMILIES},
         "dispersions": {k: dict(v) for k, v in cfg.dispersions.items()},
         "wall_time_s": round(res.wall_time, 6),
+        "compile_s": round(res.timing.get("compile_s", 0.0), 6),
+        "flight_s": round(res.timing.get("flight_s", res.wall_time), 6),
         "python": platform.python_version(),
         "numpy": np.__version__,
         "numba": numba.__version__,
