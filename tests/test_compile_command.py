@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -74,3 +76,17 @@ def test_a_batch_reports_its_compile_apart_from_its_flights(tmp_path):
     meta = json.loads((out / "meta.json").read_text())
     assert meta["compile_s"] >= 0 and meta["flight_s"] > 0
     assert meta["compile_s"] + meta["flight_s"] == pytest.approx(meta["wall_time_s"], abs=1e-5)
+
+
+def test_the_compile_wait_has_one_figure_in_the_notice_and_every_page_that_gives_it():
+    from quadwind.dispatch import COMPILE_WAIT, COMPILING
+
+    figure = re.match(r"\d+-\d+ s", COMPILE_WAIT).group(0)
+    assert figure in COMPILING
+    root = Path(__file__).resolve().parents[1]
+    for page in ("README.md", "docs/extending.md", "docs/performance.md"):
+        text = " ".join((root / page).read_text().split())
+        assert f"{figure} of CPU" in text, page
+        assert "bench/compile_wait.py" in text, page  # the command that measures it
+        # no other figure for a new combination's compile
+        assert not re.search(r"compile of about \d+-\d+ s|\b30-60 s\b", text), page

@@ -363,9 +363,16 @@ def compile_guard(fn, args=None):
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
-# once per model combination (controller, path, wind, turbulence, vehicle, events), and then
-# cached: 20-30 s of CPU each on the development VM, longer while the cores are shared
-COMPILING = "compiling flight kernels (once for this combination of models, 30-60 s)"
+#: One new model combination's compile (controller, path, wind, turbulence, vehicle, events),
+#: in thread CPU time on the development VM (``python bench/compile_wait.py``, 2026-12-23):
+#: 11-14 s with the package's own jitted pieces cached, 23 s for a first-ever run that compiles
+#: them too; the wall time is longer while other processes share the cores.  The figure the
+#: notice, README.md, docs/extending.md and docs/performance.md give.
+COMPILE_WAIT = "10-25 s of CPU"
+COMPILING = (
+    f"compiling flight kernels (once for this combination of models, {COMPILE_WAIT}, "
+    "longer on busy cores)"
+)
 _announced: set = set()
 _announce_lock = threading.Lock()
 
