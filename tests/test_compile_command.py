@@ -1,8 +1,8 @@
-"""The flight kernel's compile, said apart from the flight.
+"""The flight kernel's compile, said apart from the flight, and ``quadwind compile``.
 
 The commands run in fresh processes over an empty ``QUADWIND_CACHE_DIR`` (what a first run of
 a combination meets) with short flights; the compiles are of combinations the rest of the
-suite flies too.
+suite flies too (paper-s1 with rsmc and pd, motor-failure).
 """
 
 from __future__ import annotations
@@ -62,6 +62,106 @@ def test_a_first_run_reports_its_compile_apart_from_its_flight(tmp_path):
     assert meta2["compile_s"] < meta["compile_s"] / 4  # a load from numba's cache
     for name in ("timeseries.parquet", "metrics.json"):  # timing alone: the same flight
         assert (tmp_path / "first" / name).read_bytes() == (tmp_path / "again" / name).read_bytes()
+
+
+def test_compile_fills_an_empty_cache_in_parallel_and_the_runs_after_it_compile_nothing(
+    tmp_path,
+):
+    cache = tmp_path / "cache"
+    p = _quadwind(cache, "compile", "paper-s1", "motor-failure", "--jobs", "2")
+    assert p.returncode == 0, p.stderr[-2000:]
+    lines = p.stdout.splitlines()
+    assert lines[0].startswith("compiling 2 flight kernels in 2 processes"), lines
+    done = [ln for ln in lines if ln.strip().startswith("compiled in ")]
+    assert len(done) == 2, lines
+    assert any("paper-s1 (rsmc, circle" in ln for ln in done)
+    assert any("motor-failure (rsmc" in ln and "6 rotors, faults" in ln for ln in done)
+    assert lines[-1].startswith("2 flight kernels: 2 compiled in "), lines
+    assert lines[-1].endswith(", 0 already cached"), lines
+
+    # the same combination by another route (a TOML file, an override that changes no type)
+    again = _quadwind(cache, "compile", "paper-s1", "--set", "aero.scale=0.5")
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "already cached: paper-s1 --set aero.scale=0.5 (rsmc" in again.stdout
+    assert again.stdout.splitlines()[-1] == "1 flight kernel: 0 compiled, 1 already cached"
+
+    run = _quadwind(cache, "run", "motor-failure", *SHORT, "--out", str(tmp_path / "run"))
+    assert run.returncode in (0, 3), run.stderr[-2000:]
+    assert NOTICE not in run.stderr
+    assert "compiled the flight kernel" not in run.stdout
+
+
+def test_compile_flies_each_kernel_once_whatever_the_configs_that_share_it(tmp_path):
+    from quadwind.runs.precompile import Job, kernels
+
+    found = kernels(
+        [
+            Job("paper-s1"),
+            Job("paper-s1", ("simulation.seed=7", "aero.scale=0.2")),
+            Job("paper-s1", ("controller.kind=pd",)),
+            # the same module, another signature: the event code compiles in with a gust
+            Job("paper-s1", ("gusts=[{start = 1.0, duration = 1.0, amplitude = 1.0}]",)),
+        ]
+    )
+    assert [k.jobs for k in found] == [2, 1, 1]
+    assert [k.shown for k in found] == [
+        "paper-s1",
+        "paper-s1 --set controller.kind=pd",
+        "paper-s1 --set gusts=[{start = 1.0, duration = 1.0, amplitude = 1.0}]",
+    ]
+    assert "gusts" in found[2].models and "gusts" not in found[0].models
+
+
+def test_the_default_compile_covers_every_builtin_scenario_and_the_reproduction():
+    from quadwind.config import builtin_names
+    from quadwind.runs.precompile import builtin_jobs
+    from quadwind.runs.reproduce.league import CONTROLLERS as LEAGUE
+    from quadwind.runs.reproduce.plan import CONTROLLERS, VARIANTS
+
+    jobs = builtin_jobs()
+    assert {j.source for j in jobs if not j.sets} >= set(builtin_names())
+    kinds = {s.split("=")[1] for j in jobs for s in j.sets if s.startswith("controller.kind=")}
+    assert kinds >= set(CONTROLLERS) | set(LEAGUE)
+    # every reading's overrides (a seed, a step, a duration change no kernel)
+    for over, _, _ in VARIANTS.values():
+        assert any(all(f"{k}=" in " ".join(j.sets) for k in over) for j in jobs), over
+    assert not any(s.startswith("simulation.") for j in jobs for s in j.sets)
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["paper-s1", "nosuch-scenario"], "nosuch-scenario"),
+        (["paper-s1", "--set", "controller.kind=nosuch"], "controller.kind"),
+        (["paper-s1", "--set", "nosuch.key=1"], "nosuch"),
+        (["--set", "controller.kind=pd"], "--set controller.kind=pd: applies to the SCENARIO"),
+        (["paper-s1", "--jobs", "-1"], "--jobs -1: must be >= 0"),
+        (["paper-s1", "--plugin", "nosuch.py"], "nosuch.py"),
+    ],
+)
+def test_compile_refuses_bad_input_in_one_line_before_anything_compiles(tmp_path, argv, says):
+    cache = tmp_path / "cache"
+    p = _quadwind(cache, "compile", *argv)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err
+    assert p.stdout == ""
+    assert _kernel_files(cache) == []  # not even a generated module
+
+
+def test_compile_with_the_jit_off_compiles_nothing(tmp_path):
+    cache = tmp_path / "cache"
+    p = _quadwind(cache, "compile", "paper-s1", NUMBA_DISABLE_JIT="1")
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.splitlines()[-1] == "1 flight kernel: 0 compiled, 1 already cached"
+    run = _quadwind(
+        cache, "run", "paper-s1", "--set", "simulation.duration=0.02",
+        "--out", str(tmp_path / "run"), NUMBA_DISABLE_JIT="1",
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-2000:]
+    meta = json.loads((tmp_path / "run" / "meta.json").read_text())
+    assert meta["compile_s"] == 0
+    assert meta["flight_s"] == pytest.approx(meta["wall_time_s"], abs=1e-5)
 
 
 def test_a_batch_reports_its_compile_apart_from_its_flights(tmp_path):

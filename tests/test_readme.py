@@ -41,6 +41,8 @@ QUICK = {
     "animate": (r"(quadwind animate .*)", r"\1 --frames 24"),
     "vehicle": None,
     "models": None,
+    # every built-in combination is a dozen compiles: the README's reader waits for them once
+    "compile": (r"quadwind compile$", "quadwind compile paper-s1"),
 }
 PY_QUICK = ((r"n_runs=\d+", "n_runs=4"),)
 

@@ -1,6 +1,6 @@
 """Command-line interface: ``quadwind run | scenario | models | vehicle | wind | reproduce |
-plot | compare | animate | batch | sweep | tune | serve``.  The only part of quadwind that sees
-argparse.
+plot | compare | animate | batch | sweep | tune | compile | serve``.  The only part of quadwind
+that sees argparse.
 
 Errors in the input (unknown key, bad value, unparsable file) print one line naming the
 problem and exit with status 2, before anything is written.  A run that diverges keeps
@@ -183,6 +183,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     _add_plugin_args(p)
     p.set_defaults(func=commands.sweep)
+
+    p = sub.add_parser(
+        "compile",
+        help="compile the flight kernels of scenarios ahead of a long job (default: all built-in)",
+        description="Compile (or find cached) the flight kernel of each scenario's combination "
+        "of models, in parallel processes, so that the flights that follow compile nothing. "
+        "Without SCENARIO: every built-in scenario and every combination 'quadwind reproduce' "
+        "flies.",
+    )
+    p.add_argument(
+        "scenarios",
+        nargs="*",
+        metavar="SCENARIO",
+        help="built-in scenario id or TOML file (repeatable)",
+    )
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one config value of every SCENARIO (repeatable)",
+    )
+    p.add_argument("--jobs", type=int, default=0, help="processes (0 = all cores)")
+    _add_plugin_args(p)
+    p.set_defaults(func=commands.compile_kernels)
 
     p = sub.add_parser(
         "serve",

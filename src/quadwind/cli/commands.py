@@ -90,6 +90,53 @@ def compile_line(timing: dict, what: str = "the flight kernel") -> str:
     return ""
 
 
+def compile_kernels(args, command: str) -> int:
+    from ..dispatch import COMPILE_WAIT
+    from ..runs.precompile import Job, builtin_jobs, kernels, precompile, workers_default
+
+    if args.jobs < 0:
+        raise ConfigError(f"--jobs {args.jobs}: must be >= 0 (0 = all cores)")
+    if args.sets and not args.scenarios:
+        raise ConfigError(
+            f"--set {args.sets[0]}: applies to the SCENARIOs named, and none is "
+            "(quadwind compile SCENARIO --set ...)"
+        )
+    if args.scenarios:
+        plug = tuple(args.plugins)
+        jobs = [Job(s, tuple(args.sets), plug, args.allow_plugins) for s in args.scenarios]
+    else:
+        if args.plugins or args.allow_plugins:
+            from .. import plugins
+
+            plugins.load_files(args.plugins)  # a bad file is refused as it is elsewhere
+        jobs = builtin_jobs()
+    found = kernels(jobs)  # every config loaded and checked before anything compiles
+    todo = sum(not k.cached for k in found)
+    workers = min(args.jobs or workers_default(), todo)
+    if todo:
+        print(
+            f"compiling {todo} flight kernel{'s' * (todo != 1)} in {workers} "
+            f"process{'es' * (workers != 1)} ({COMPILE_WAIT} each)",
+            flush=True,
+        )
+
+    def report(k):
+        print(f"  {k.line()}", flush=True)
+
+    wall = precompile(found, workers, report)
+    done = [k for k in found if k.state == "compiled"]
+    bad = [k for k in found if k.state == "error"]
+    cached = len(found) - len(done) - len(bad)
+    total = f"{len(found)} flight kernel{'s' * (len(found) != 1)}: {len(done)} compiled"
+    if done:
+        total += f" in {wall:.1f} s ({sum(k.seconds for k in done):.1f} s of compiles)"
+    total += f", {cached} already cached"
+    if bad:
+        total += f", {len(bad)} refused"
+    print(total)
+    return 2 if bad else 0
+
+
 def scenario(args, command: str) -> int:
     from ..config import builtin_names, builtin_text, load
 
