@@ -68,14 +68,14 @@ def test_compile_fills_an_empty_cache_in_parallel_and_the_runs_after_it_compile_
     tmp_path,
 ):
     cache = tmp_path / "cache"
-    p = _quadwind(cache, "compile", "paper-s1", "motor-failure", "--jobs", "2")
+    p = _quadwind(cache, "compile", "paper-s1", "hover", "--jobs", "2")
     assert p.returncode == 0, p.stderr[-2000:]
     lines = p.stdout.splitlines()
     assert lines[0].startswith("compiling 2 flight kernels in 2 processes"), lines
     done = [ln for ln in lines if ln.strip().startswith("compiled in ")]
     assert len(done) == 2, lines
     assert any("paper-s1 (rsmc, circle" in ln for ln in done)
-    assert any("motor-failure (rsmc" in ln and "6 rotors, faults" in ln for ln in done)
+    assert any("hover (none, hover" in ln for ln in done)
     assert lines[-1].startswith("2 flight kernels: 2 compiled in "), lines
     assert lines[-1].endswith(", 0 already cached"), lines
 
@@ -85,31 +85,40 @@ def test_compile_fills_an_empty_cache_in_parallel_and_the_runs_after_it_compile_
     assert "already cached: paper-s1 --set aero.scale=0.5 (rsmc" in again.stdout
     assert again.stdout.splitlines()[-1] == "1 flight kernel: 0 compiled, 1 already cached"
 
-    run = _quadwind(cache, "run", "motor-failure", *SHORT, "--out", str(tmp_path / "run"))
+    run = _quadwind(cache, "run", "hover", *SHORT, "--out", str(tmp_path / "run"))
     assert run.returncode in (0, 3), run.stderr[-2000:]
     assert NOTICE not in run.stderr
     assert "compiled the flight kernel" not in run.stdout
 
 
 def test_compile_flies_each_kernel_once_whatever_the_configs_that_share_it(tmp_path):
-    from quadwind.runs.precompile import Job, kernels
+    from quadwind.runs.precompile import Job, kernels, processes
 
     found = kernels(
         [
             Job("paper-s1"),
             Job("paper-s1", ("simulation.seed=7", "aero.scale=0.2")),
             Job("paper-s1", ("controller.kind=pd",)),
-            # the same module, another signature: the event code compiles in with a gust
+            # the same module, other signatures: the event code compiles in with a gust,
+            # a hexarotor's tuples have six rotors
             Job("paper-s1", ("gusts=[{start = 1.0, duration = 1.0, amplitude = 1.0}]",)),
+            Job("motor-failure"),
         ]
     )
-    assert [k.jobs for k in found] == [2, 1, 1]
+    assert [k.jobs for k in found] == [2, 1, 1, 1]
     assert [k.shown for k in found] == [
         "paper-s1",
         "paper-s1 --set controller.kind=pd",
         "paper-s1 --set gusts=[{start = 1.0, duration = 1.0, amplitude = 1.0}]",
+        "motor-failure",
     ]
     assert "gusts" in found[2].models and "gusts" not in found[0].models
+    assert found[3].models.endswith("6 rotors, faults")
+    # one module for rsmc's three signatures, one for pd's: two processes would do
+    assert found[0].module == found[2].module == found[3].module != found[1].module
+    for k in found:  # as in an empty cache
+        k.cached = False
+    assert processes(found, 8) == 2 and processes(found, 1) == 1
 
 
 def test_the_default_compile_covers_every_builtin_scenario_and_the_reproduction():
@@ -190,3 +199,42 @@ def test_the_compile_wait_has_one_figure_in_the_notice_and_every_page_that_gives
         assert "bench/compile_wait.py" in text, page  # the command that measures it
         # no other figure for a new combination's compile
         assert not re.search(r"compile of about \d+-\d+ s|\b30-60 s\b", text), page
+
+
+@pytest.mark.parametrize("to", ["group", "command"])
+def test_ctrl_c_stops_the_compiles_at_once_with_one_line_and_no_worker_left(tmp_path, to):
+    import signal
+    import time
+
+    env = dict(os.environ, QUADWIND_CACHE_DIR=str(tmp_path / "cache"), QUADWIND_SERVER="off")
+    p = subprocess.Popen(
+        [sys.executable, "-m", "quadwind", "compile", "paper-s1", "hover", "--jobs", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,  # its own process group, as a terminal's Ctrl-C reaches it
+    )
+    try:
+        assert p.stdout.readline().startswith("compiling 2 flight kernels in 2 processes")
+        time.sleep(3.0)  # the workers started and compile (10 s and more each)
+        t0 = time.perf_counter()
+        # a terminal's Ctrl-C reaches the workers too; a supervisor's SIGINT the command alone
+        (os.killpg if to == "group" else os.kill)(p.pid, signal.SIGINT)
+        out, err = p.communicate(timeout=120)
+        took = time.perf_counter() - t0
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, (out, err)
+    assert err.strip() == "quadwind: interrupted", err
+    assert took < 5.0  # not after the workers' compiles
+    # every process of the group goes (the pool's helpers once init has reaped them)
+    for _ in range(20):
+        try:
+            os.killpg(p.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.5)
+    else:
+        pytest.fail("a process of the command outlived it by 10 s")

@@ -92,7 +92,7 @@ def compile_line(timing: dict, what: str = "the flight kernel") -> str:
 
 def compile_kernels(args, command: str) -> int:
     from ..dispatch import COMPILE_WAIT
-    from ..runs.precompile import Job, builtin_jobs, kernels, precompile, workers_default
+    from ..runs.precompile import Job, builtin_jobs, kernels, precompile, processes
 
     if args.jobs < 0:
         raise ConfigError(f"--jobs {args.jobs}: must be >= 0 (0 = all cores)")
@@ -112,7 +112,7 @@ def compile_kernels(args, command: str) -> int:
         jobs = builtin_jobs()
     found = kernels(jobs)  # every config loaded and checked before anything compiles
     todo = sum(not k.cached for k in found)
-    workers = min(args.jobs or workers_default(), todo)
+    workers = processes(found, args.jobs)
     if todo:
         print(
             f"compiling {todo} flight kernel{'s' * (todo != 1)} in {workers} "

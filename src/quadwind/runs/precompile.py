@@ -1,6 +1,6 @@
 """Compile the flight kernels of many configs ahead of their flights, over several processes.
 
-A new model combination's flight kernel compiles for half a minute (docs/performance.md), a
+A new model combination's flight kernel compiles in 10-25 s of CPU (docs/performance.md), a
 process at a time: numba holds the GIL while it compiles, so a command's threads wait for
 each other's compiles one after another.  :func:`precompile` sorts its configs into the
 distinct kernels they fly (the generated module, :func:`quadwind.dispatch._key`, and the
@@ -64,6 +64,7 @@ class Kernel:
     job: Job
     models: str
     cached: bool
+    module: str = ""  # the generated module's key (dispatch._key)
     jobs: int = 1
     shown: str = ""  # the shortest label of the jobs that fly it
     state: str = ""  # compiled | cached | loaded | error
@@ -102,13 +103,16 @@ def kernels(jobs) -> list[Kernel]:
     from ..dispatch import FLIGHT_FAMILIES, _key, _signature, _specs, is_compiled
     from ..sim import kernel_args, kernel_call
 
-    configs = [(job, job.config()) for job in jobs]  # all refusals before any kernel file
+    configs = []
+    for job in jobs:  # all refusals before any kernel file
+        cfg = job.config()
+        configs.append((job, cfg, kernel_args(cfg)))
     seen: dict = {}
-    for job, cfg in configs:
-        args = kernel_args(cfg)
+    for job, cfg, args in configs:
         fn, call = kernel_call(cfg, args)
         sig = _signature(fn, call) if hasattr(fn, "overloads") else None  # JIT off: no types
-        what = (_key("flight", _specs(cfg, FLIGHT_FAMILIES)), str(sig))
+        module = _key("flight", _specs(cfg, FLIGHT_FAMILIES))
+        what = (module, str(sig))
         if what in seen:
             k = seen[what]
             k.jobs += 1
@@ -116,7 +120,11 @@ def kernels(jobs) -> list[Kernel]:
                 k.shown = job.label()
             continue
         seen[what] = Kernel(
-            job, _models(cfg, len(args.Om0)), cached=is_compiled(fn, call), shown=job.label()
+            job,
+            _models(cfg, len(args.Om0)),
+            cached=is_compiled(fn, call),
+            module=module,
+            shown=job.label(),
         )
     return list(seen.values())
 
@@ -130,6 +138,11 @@ def _compile_one(job: Job) -> dict:
         return compile_kernel(job.config(), announce=False)
     except ConfigError as exc:
         return {"error": str(exc)}
+
+
+def _compile_group(jobs: list) -> list[dict]:
+    """In a worker: :func:`_compile_one` of each job, one after another (one module's)."""
+    return [_compile_one(job) for job in jobs]
 
 
 def workers_default() -> int:
@@ -148,7 +161,8 @@ def precompile(found: list[Kernel], workers: int = 0, report=None) -> float:
     found : list of Kernel
         From :func:`kernels`; each gets its ``state`` and ``seconds``.
     workers : int
-        Processes (0: one per core, at most one per kernel to compile).
+        Processes (0: one per core), at most :func:`processes`; this process alone when
+        one would do.
     report : callable, optional
         Called with each :class:`Kernel` as it is done (cached ones first).
 
@@ -169,7 +183,14 @@ def precompile(found: list[Kernel], workers: int = 0, report=None) -> float:
         for k in todo:  # NUMBA_DISABLE_JIT=1: plain Python, nothing to compile
             k.state = "cached"
         return 0.0
-    workers = min(workers or workers_default(), len(todo))
+    # the signatures of one generated module compile one after another in one worker: numba
+    # keeps one cache index per module, which compile_guard's lock guards, so two workers on
+    # one module would take turns on the lock (the reproduction's 9 kernels are 5 modules)
+    groups: dict = {}
+    for k in todo:
+        groups.setdefault(k.module, []).append(k)
+    queue = sorted(groups.values(), key=len, reverse=True)  # the longest first: balanced
+    workers = min(workers or workers_default(), len(queue))
     t0 = time.perf_counter()
     if workers == 1:
         for k in todo:
@@ -177,15 +198,28 @@ def precompile(found: list[Kernel], workers: int = 0, report=None) -> float:
         return time.perf_counter() - t0
     # numba and fork do not mix (its compiler's threads and locks): fresh interpreters
     ctx = multiprocessing.get_context("forkserver" if os.name == "posix" else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-        futures = {ex.submit(_compile_one, k.job): k for k in todo}
+    with ProcessPoolExecutor(workers, mp_context=ctx) as ex:
+        futures = {ex.submit(_compile_group, [k.job for k in g]): g for g in queue}
         try:
             for fut in as_completed(futures):
-                _done(futures[fut], fut.result(), report)
+                for k, out in zip(futures[fut], fut.result(), strict=True):
+                    _done(k, out, report)
         except BaseException:
+            # a Ctrl-C (or a SIGINT to this process alone): the pool's exit waited for each
+            # worker's compile to end, 10 s and more after the command said 'interrupted
+            running = getattr(ex, "_processes", None) or {}
+            for proc in list(running.values()):
+                proc.terminate()
             ex.shutdown(wait=False, cancel_futures=True)
             raise
     return time.perf_counter() - t0
+
+
+def processes(found: list[Kernel], workers: int = 0) -> int:
+    """How many processes :func:`precompile` takes for ``found``: one per module to compile,
+    at most ``workers`` (0: one per core)."""
+    modules = {k.module for k in found if not k.cached}
+    return min(workers or workers_default(), len(modules))
 
 
 def _done(k: Kernel, out: dict, report) -> None:
