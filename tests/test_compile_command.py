@@ -201,6 +201,96 @@ def test_the_compile_wait_has_one_figure_in_the_notice_and_every_page_that_gives
         assert not re.search(r"compile of about \d+-\d+ s|\b30-60 s\b", text), page
 
 
+class _Stop(Exception):
+    """Raised by a stand-in of ``precompile.ahead``: the command stops where it compiles."""
+
+
+def _stop_at_ahead(monkeypatch) -> dict:
+    from quadwind.runs import precompile
+
+    seen: dict = {}
+
+    def ahead(jobs, workers=0, log=None):
+        seen.update(jobs=list(jobs), workers=workers)
+        raise _Stop
+
+    monkeypatch.setattr(precompile, "ahead", ahead)
+    return seen
+
+
+def test_reproduce_compiles_its_kernels_ahead_before_any_flight(tmp_path, monkeypatch):
+    from quadwind import sim
+    from quadwind.runs.precompile import reproduce_jobs
+    from quadwind.runs.reproduce import reproduce
+
+    seen = _stop_at_ahead(monkeypatch)
+    monkeypatch.setattr(sim, "simulate", lambda *a, **k: pytest.fail("a flight came first"))
+    with pytest.raises(_Stop):
+        reproduce(tmp_path / "r", quick=True, jobs=2, progress=False)
+    assert seen["workers"] == 2
+    assert seen["jobs"] == reproduce_jobs(quick=True, seed=1)
+
+
+def test_a_local_sweep_compiles_its_points_kernels_ahead_before_its_cluster_starts(
+    tmp_path, monkeypatch
+):
+    from quadwind.runs import sweep
+    from quadwind.runs.sweep import execute
+
+    seen = _stop_at_ahead(monkeypatch)
+    monkeypatch.setattr(execute, "connect", lambda *a, **k: pytest.fail("the cluster came first"))
+    study = tmp_path / "s.toml"
+    study.write_text(
+        '[study]\nname = "two-kernels"\nbase = "paper-s1"\nseeds = 2\n\n'
+        '[study.set]\n"simulation.duration" = 1.0\n\n'
+        '[grid]\nwind.speed = [4.0, 12.0]\ncontroller.kind = ["rsmc", "pd"]\n'
+    )
+    with pytest.raises(_Stop):
+        sweep.run_sweep(str(study), tmp_path / "out", workers=2, progress=False, log=print)
+    assert seen["workers"] == 2
+    # four points, two kernels: the wind speeds differ in a number only
+    kinds = [j.data["controller"]["kind"] for j in seen["jobs"]]
+    assert sorted(kinds) == ["pd", "rsmc"]
+
+
+def test_compiling_ahead_takes_the_kernels_side_by_side_and_leaves_one_to_its_flight(tmp_path):
+    code = (
+        "from quadwind.runs.precompile import Job, ahead, kernels\n"
+        "one = [Job('paper-s1')]\n"
+        "assert ahead(one, 2, print) == 0.0\n"  # one kernel: no process would gain
+        "assert not kernels(one)[0].cached\n"
+        "two = one + [Job('paper-s1', ('controller.kind=pd',))]\n"
+        "ahead(two, 2, print)\n"
+        "print('cached after:', [k.cached for k in kernels(two)])\n"
+    )
+    env = dict(os.environ, QUADWIND_CACHE_DIR=str(tmp_path / "cache"))
+    p = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=900
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    lines = p.stdout.splitlines()
+    assert lines[0].startswith("quadwind: compiling 2 flight kernels in 2 processes before"), lines
+    assert lines[1].startswith("quadwind: compiled 2 flight kernels in "), lines
+    assert lines[2] == "cached after: [True, True]"
+
+
+def test_a_script_without_a_main_guard_is_not_run_again_by_the_compiles_ahead(tmp_path):
+    script = tmp_path / "mine.py"
+    script.write_text(
+        "from quadwind.runs.precompile import Job, ahead\n"
+        "print('the script ran')\n"
+        "two = [Job('paper-s1'), Job('paper-s1', ('controller.kind=pd',))]\n"
+        "print('ahead:', ahead(two, 2, print))\n"
+    )
+    env = dict(os.environ, QUADWIND_CACHE_DIR=str(tmp_path / "cache"))
+    p = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=600
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    # its flights compile as they come, as before: no worker imported the script again
+    assert p.stdout.splitlines() == ["the script ran", "ahead: 0.0"], p.stdout
+
+
 @pytest.mark.parametrize("to", ["group", "command"])
 def test_ctrl_c_stops_the_compiles_at_once_with_one_line_and_no_worker_left(tmp_path, to):
     import signal

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -35,16 +36,31 @@ class Job:
         Plug-in files to load first.
     allow_plugins : bool
         Load the plug-in files the config names in ``[plugins]``.
+    data : dict, optional
+        Instead of ``source``: a resolved config as plain data (``Config.to_dict()``);
+        ``source`` then only names it.
+    sources : tuple
+        With ``data``: the sources of the plug-in files it needs.
     """
 
     source: str
     sets: tuple = ()
     plugins: tuple = ()
     allow_plugins: bool = False
+    data: dict | None = None  # a resolved config as plain data (a sweep's point), not source
+    sources: tuple = ()  # with data: the plug-in sources it needs (quadwind.plugins.sources)
 
     def config(self):
         from ..sim import load
 
+        if self.data is not None:  # as a sweep's worker rebuilds its point
+            from .. import plugins as plugin_mod
+            from ..config import from_dict
+
+            plugin_mod.install(list(self.sources))
+            data = dict(self.data)
+            data.pop("plugins", None)
+            return from_dict(data)
         return load(
             self.source,
             list(self.sets),
@@ -94,19 +110,24 @@ def _models(cfg, n_rotors: int) -> str:
     return ", ".join(names + extra)
 
 
-def kernels(jobs) -> list[Kernel]:
+def kernels(jobs, skip_bad: bool = False) -> list[Kernel]:
     """The distinct flight kernels of ``jobs``, in their order, each with its first job.
 
     Every config is loaded and checked here, before anything compiles: a bad one raises
-    :class:`~quadwind.config.ConfigError`.
+    :class:`~quadwind.config.ConfigError`, or with ``skip_bad`` is left out (its flight
+    will say what is wrong, where it would have without this).
     """
     from ..dispatch import FLIGHT_FAMILIES, _key, _signature, _specs, is_compiled
     from ..sim import kernel_args, kernel_call
 
     configs = []
     for job in jobs:  # all refusals before any kernel file
-        cfg = job.config()
-        configs.append((job, cfg, kernel_args(cfg)))
+        try:
+            cfg = job.config()
+            configs.append((job, cfg, kernel_args(cfg)))
+        except ConfigError:
+            if not skip_bad:
+                raise
     seen: dict = {}
     for job, cfg, args in configs:
         fn, call = kernel_call(cfg, args)
@@ -162,7 +183,8 @@ def precompile(found: list[Kernel], workers: int = 0, report=None) -> float:
         From :func:`kernels`; each gets its ``state`` and ``seconds``.
     workers : int
         Processes (0: one per core), at most :func:`processes`; this process alone when
-        one would do.
+        one would do, or when new ones would run the main script again
+        (:func:`_main_reruns`).
     report : callable, optional
         Called with each :class:`Kernel` as it is done (cached ones first).
 
@@ -192,7 +214,7 @@ def precompile(found: list[Kernel], workers: int = 0, report=None) -> float:
     queue = sorted(groups.values(), key=len, reverse=True)  # the longest first: balanced
     workers = min(workers or workers_default(), len(queue))
     t0 = time.perf_counter()
-    if workers == 1:
+    if workers == 1 or _main_reruns():
         for k in todo:
             _done(k, _compile_one(k.job), report)
         return time.perf_counter() - t0
@@ -222,6 +244,26 @@ def processes(found: list[Kernel], workers: int = 0) -> int:
     return min(workers or workers_default(), len(modules))
 
 
+def _main_reruns() -> bool:
+    """Whether a worker process would run the main script's top-level code again.
+
+    A process pool's new interpreters import the parent's ``__main__`` script (as
+    ``__mp_main__``) before they take work: a user's script that calls
+    ``quadwind.runs.reproduce.reproduce()`` without an ``if __name__ == "__main__":`` guard
+    would run again in each of them, with whatever it writes.  The ``quadwind`` command
+    (its console script or ``python -m quadwind``), ``python -c`` and a notebook are safe;
+    any other script compiles in its own process, one kernel after another, as before.
+    """
+    main = sys.modules.get("__main__")
+    if main is None or getattr(main, "__file__", None) is None:
+        return False
+    name = getattr(getattr(main, "__spec__", None), "name", None) or ""
+    if name == "__main__" or name.endswith(".__main__"):
+        return False  # python -m PACKAGE: multiprocessing does not run it again
+    entry = getattr(main, "entry", None)  # the console script: it only imports quadwind.cli
+    return getattr(entry, "__module__", None) != "quadwind.cli"
+
+
 def _done(k: Kernel, out: dict, report) -> None:
     if "error" in out:
         k.state, k.error = "error", out["error"]
@@ -230,6 +272,89 @@ def _done(k: Kernel, out: dict, report) -> None:
         k.seconds = out["compile_s"]
     if report is not None:
         report(k)
+
+
+def ahead(jobs, workers: int = 0, log=None) -> float:
+    """Compile the kernels of ``jobs`` that are not cached, side by side, before the flights.
+
+    For a command whose flights run in threads of one process (``quadwind reproduce``) or
+    whose points share few kernels (``quadwind sweep``): there the kernels compiled one after
+    another, as the flights reached them.  With fewer than two processes to use or kernels to
+    compile, or from a script that worker processes would run again (:func:`_main_reruns`),
+    nothing is done here (the flights compile them as before); a kernel that fails to compile
+    is left to its flight, which says why in context.
+
+    Parameters
+    ----------
+    jobs : list of Job
+        The configs the command will fly.
+    workers : int
+        Processes (0: one per core).
+    log : callable, optional
+        Gets a line before the compiles and one after them.
+
+    Returns
+    -------
+    float
+        The wall seconds spent compiling.
+    """
+    from numba.core import config as numba_config
+
+    if numba_config.DISABLE_JIT:
+        return 0.0
+    todo = [k for k in kernels(jobs, skip_bad=True) if not k.cached]
+    n = processes(todo, workers)
+    if n < 2 or _main_reruns():
+        return 0.0
+    from ..dispatch import COMPILE_WAIT
+
+    if log is not None:
+        log(
+            f"quadwind: compiling {len(todo)} flight kernels in {n} processes before the "
+            f"flights (once for these combinations of models, {COMPILE_WAIT} each)"
+        )
+    try:
+        wall = precompile(todo, n)
+    except Exception as exc:  # noqa: BLE001 - a worker lost: the flights compile instead
+        if log is not None:
+            log(f"quadwind: the compiles ahead stopped ({exc}); the flights compile instead")
+        return 0.0
+    if log is not None:
+        done = sum(k.state == "compiled" for k in todo)
+        log(f"quadwind: compiled {done} flight kernels in {wall:.1f} s")
+    return wall
+
+
+def _shape(value):
+    """``value`` with every number blanked: what decides a config's kernel, roughly.
+
+    Numbers seldom change a kernel's argument types, strings, switches and list lengths
+    do; points that differ in numbers alone are taken as one kernel.  A point that does
+    differ compiles its kernel in its own flight, as without :func:`ahead`.
+    """
+    if isinstance(value, dict):
+        return {k: _shape(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_shape(v) for v in value]
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return 0
+    return value
+
+
+def point_jobs(points, sources=()) -> list[Job]:
+    """One :class:`Job` per kind of sweep point (``points``: index and ``Config`` each).
+
+    A sweep of thousands of points would otherwise load each to find the one kernel they
+    share (~10 ms a point).
+    """
+    import json
+
+    out: dict = {}
+    for index, cfg in points:
+        data = cfg.to_dict()
+        key = json.dumps(_shape(data), sort_keys=True, default=str)
+        out.setdefault(key, Job(f"point {index}", data=data, sources=tuple(sources)))
+    return list(out.values())
 
 
 def builtin_jobs() -> list[Job]:

@@ -12,6 +12,7 @@ import json
 import math
 import os
 import re
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -156,6 +157,11 @@ def reproduce(out, quick=False, seed=1, jobs=0, force=False, progress=True) -> d
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     jobs = jobs or (os.cpu_count() or 1)
+    # the runs' threads compiled their 9 kernels one at a time (numba holds the GIL while it
+    # compiles): side by side in processes first, before the flights
+    from ..precompile import ahead, reproduce_jobs
+
+    ahead(reproduce_jobs(quick, seed), jobs, log=lambda s: print(s, file=sys.stderr))
     bar = Progress(len(specs), "runs", enabled=progress)
 
     def one(spec):

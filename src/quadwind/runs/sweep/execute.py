@@ -287,6 +287,8 @@ def run_sweep(
         f"{skipped} done, {len(todo)} to run"
     )
     computed = failed = runs = 0
+    if todo and client is None:
+        _compile_ahead(study, todo, workers, log)
     if todo:
         computed, failed, runs = _execute(
             study, todo, res_dir, client, workers, progress, max_chunks, on_chunk, log
@@ -313,6 +315,19 @@ def run_sweep(
     outdir.finish_dir(out, "sweep", foreign, complete=complete)
     outcome.wall_time = time.perf_counter() - t0
     return outcome
+
+
+def _compile_ahead(study, todo, workers, log) -> None:
+    """Compile the kernels of the points still to fly, side by side, before the local cluster
+    starts: its workers met them one chunk at a time, most waiting on the first's compile.
+    (A cluster of other machines compiles into their own caches: not from here.)"""
+    from ... import plugins as plugin_mod
+    from ..precompile import ahead, point_jobs
+
+    needed = {c.point for c in todo}
+    points = [(p.index, p.config) for p in study.points if p.index in needed]
+    files = sorted({f for _, cfg in points for f in cfg.plugins.files})
+    ahead(point_jobs(points, plugin_mod.sources(files)), workers, log)
 
 
 def _execute(study, todo, res_dir, client, workers, progress, max_chunks, on_chunk, log):
