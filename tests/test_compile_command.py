@@ -328,3 +328,23 @@ def test_ctrl_c_stops_the_compiles_at_once_with_one_line_and_no_worker_left(tmp_
         time.sleep(0.5)
     else:
         pytest.fail("a process of the command outlived it by 10 s")
+
+
+def test_a_reproduction_run_keeps_its_compile_apart_in_its_meta(tmp_path, monkeypatch):
+    from quadwind import sim
+    from quadwind.runs import reproduce as rp
+
+    spec = rp.plan(1, quick=True)[0]
+    real = sim.simulate
+
+    def compiled_first(cfg):  # as a first flight of its combination: the compile timed apart
+        res = real(cfg)
+        res.timing = {"compile_s": 12.5, "compile": "compiled", "flight_s": res.wall_time}
+        res.wall_time += 12.5
+        return res
+
+    monkeypatch.setattr(sim, "simulate", compiled_first)
+    rp.execute(spec, tmp_path)
+    meta = json.loads((tmp_path / spec.run_id / "meta.json").read_text())
+    assert meta["compile_s"] == 12.5
+    assert meta["compile_s"] + meta["flight_s"] == pytest.approx(meta["wall_time_s"], abs=1e-5)

@@ -60,7 +60,7 @@ def execute(spec: RunSpec, runs_dir: Path) -> dict:
         m = metrics_mod.of_result(res)
         every = STORE_EVERY if spec.study == "main" else STORE_EVERY_OTHER
         stored = Result(data=res.data[::every], config=cfg, status=res.status)
-        stored.wall_time = res.wall_time
+        stored.wall_time, stored.timing = res.wall_time, res.timing
         with atomic_dir(d, force=True) as tmp:
             extra = {"stored_every": every, "code": code_fingerprint()}
             write_run_files(tmp, stored, extra_meta=extra, command=spec.command())
