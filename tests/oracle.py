@@ -1,6 +1,6 @@
 """A slow, obvious, plain-NumPy reference model of quadwind's physics (the test oracle).
 
-Written from ``/work/shared/paper/NOTES.md`` (the project's reading of Bae & Kang 2025),
+Written from the project's reading of Bae & Kang 2025 (docs/equations.md, docs/interpretations.md),
 not from the numba kernels, so that the kernels can be checked against a second,
 independent implementation.  Everything here favours being evidently right over being
 fast: full 3x3 matrices, skew matrices, Hamilton products written as ``a0 b + b0 a + a x b``,
@@ -14,11 +14,11 @@ What is covered
   from the relative wind ``W = R^T (v_wind - v) + w_turb``;
 * the mean wind: piecewise-linear speed and direction schedules, power-law shear (Eq. 41);
 * the equations of motion (Eqs. 16-21) and classical RK4 with a first-order motor lag;
-* the PD (Eqs. 62-63) and RSMC (Eqs. 64-78, NOTES.md form) laws for the hover and circle
+* the PD (Eqs. 62-63) and RSMC (Eqs. 64-78, docs/interpretations.md form) laws for the hover and circle
   paths, and a closed loop :func:`fly` that mirrors ``quadwind.kernels.loop.run_flight``
   for every configuration without Dryden turbulence.
 
-Conventions are those of NOTES.md: E-frame z up, ``q = [e0, e1, e2, e3]`` scalar first,
+Conventions are those of quadwind.state and docs/equations.md: E-frame z up, ``q = [e0, e1, e2, e3]`` scalar first,
 Hamilton, body-to-earth (``x_E = R(q) x_B``), ``w`` the body rate in B.  The state is
 ``x = [r (3), v (3), q (4), w (3)]``.
 """
@@ -34,7 +34,7 @@ I3 = np.eye(3)
 E3 = np.array([0.0, 0.0, 1.0])
 
 # --------------------------------------------------------------------------------------
-# frames and rotations (NOTES.md "Frames and rotations")
+# frames and rotations (docs/equations.md, Eqs. 22-23)
 
 
 def skew(x):
@@ -117,7 +117,7 @@ def qdot(q, w):
 
 
 # --------------------------------------------------------------------------------------
-# the vehicle (NOTES.md "The vehicle", "Allocation")
+# the vehicle (docs/equations.md, Eqs. 4-13, 51)
 
 
 def inertia(m_r, a, b):
@@ -173,7 +173,7 @@ def aero_wrench(W, rho, C_D, C_M, scale=1.0):
 
 
 # --------------------------------------------------------------------------------------
-# mean wind (NOTES.md "Wind", Eqs. 39-41) and injected disturbance
+# mean wind (docs/equations.md, Eqs. 39-41) and injected disturbance
 
 
 def schedule_value(pieces, t):
@@ -293,7 +293,7 @@ def params_from_config(cfg) -> Params:
 
 
 # --------------------------------------------------------------------------------------
-# equations of motion (NOTES.md Eqs. 16-21)
+# equations of motion (docs/equations.md, Eqs. 16-21)
 
 
 def relative_wind(x, t, P: Params, turb_B=None):
@@ -349,7 +349,7 @@ def rk4_step(x, t, dt, Om0, Omc, P: Params, turb_B=None):
 
 
 # --------------------------------------------------------------------------------------
-# path and controllers (NOTES.md Eqs. 24-37, 52, 62-78)
+# path and controllers (docs/equations.md, Eqs. 24-37, 52, 62-78)
 
 
 def path(cfg, t):
@@ -391,7 +391,7 @@ def feedforward(cfg, t, P: Params):
     Hover: level at the heading, ``w_d = w_d' = 0``.  Circle: the thrust ``m r_d'' - f_g``
     is constant in the frame yawed by ``psi_d = omega0 t + psi0``, so the tilt is constant,
     ``q_ff = qz(psi_d) (x) w`` turns at ``omega0`` about E z and ``w_d = R(w)^T [0, 0, omega0]``,
-    ``w_d' = 0`` (NOTES.md: ``omega0 [0, sin phi_d, cos phi_d]`` for ``psi0 = pi/2``).
+    ``w_d' = 0`` (docs/interpretations.md: ``omega0 [0, sin phi_d, cos phi_d]`` for ``psi0 = pi/2``).
     """
     rd, vd, ad, psi = path(cfg, t)
     f = P.m * ad + np.array([0.0, 0.0, P.m * P.g])
@@ -412,7 +412,7 @@ def _switch(x, cfg):
 
 
 class Controller:
-    """PD (Eqs. 62-63) or RSMC (Eqs. 64-78) with the NOTES.md corrections; keeps the memory
+    """PD (Eqs. 62-63) or RSMC (Eqs. 64-78) with the corrections of docs/interpretations.md; keeps the memory
     of the numerical ``w_d`` option."""
 
     def __init__(self, cfg, P: Params):
@@ -483,7 +483,7 @@ class Controller:
                 + Re.T @ wdd
                 - np.cross(we, Re.T @ wd)
             )
-            u2 = J @ acc + np.cross(w, J @ w)  # Eq. (78), NOTES.md form
+            u2 = J @ acc + np.cross(w, J @ w)  # Eq. (78), docs/interpretations.md form
         else:
             u2 = J @ (-sg * np.diag(cfg.pd.Kp_a) @ p - np.diag(cfg.pd.Kd_a) @ we)  # Eq. (63)
         Om = allocate(U1, u2, self.A, P.max_rotor_speed)

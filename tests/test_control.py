@@ -1,6 +1,6 @@
 """The controllers: exact tracking, the sliding dynamics, Lyapunov decrease, desired attitude.
 
-The RSMC attitude law of ``kernels/control.py`` is built so that (NOTES.md, "RSMC")
+The RSMC attitude law of ``models/controllers/rsmc.py`` is built so that (docs/interpretations.md)
 
     zeta' = -Keta_a tanh(zeta) - Ksig_a zeta - Kdel_a tanh(zeta) + T.
 
@@ -390,7 +390,9 @@ def test_feedforward_rates_closed_form_on_circle():
     traj = Models(cfg)
     R, w0 = 60.0, math.pi / 18
     phi = -math.atan(R * w0**2 / G)
-    assert math.degrees(phi) == pytest.approx(-10.55, abs=0.01)  # NOTES.md
+    assert math.degrees(phi) == pytest.approx(
+        -10.55, abs=0.01
+    )  # the paper's reading (docs/interpretations.md)
     for t in np.linspace(0.0, 30.0, 7):
         q, wd, wdd = _ff(traj, t)
         np.testing.assert_allclose(wd, w0 * np.array([0, math.sin(phi), math.cos(phi)]), atol=1e-12)

@@ -245,12 +245,13 @@ def test_animate_refuses_a_frame_count_outside_2_to_1000_in_one_line(
     assert not list(tmp_path.iterdir())  # nothing written
 
 
-def test_animate_by_default_draws_the_animation_modules_frame_count():
+def test_animate_by_default_draws_the_frame_count_the_readme_states():
     from quadwind.cli import build_parser
-    from quadwind.report.animate import MAX_FRAMES
 
     args = build_parser().parse_args(["animate", "D", "--out", "f.gif"])
-    assert args.frames == MAX_FRAMES
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert f"draws {args.frames} frames evenly spaced in time" in readme
+    assert 2 <= args.frames <= 1000  # inside what --frames accepts
 
 
 def test_animate_writes_a_gif_whose_frames_move(runs, tmp_path, monkeypatch):

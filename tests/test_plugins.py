@@ -426,7 +426,9 @@ def test_a_plugin_file_name_need_not_be_an_identifier(tmp_path, stem):
     (tmp_path / f"{stem}.py").write_text(PATH_V1.replace("probe-path", name))
     plugins.load_file(tmp_path / f"{stem}.py")
     # the generated flight kernel imports the model's functions by their module's name
-    exec("\n".join(_imports({"trajectory": get("trajectory", name)})), {})
+    ns = {}
+    exec("\n".join(_imports({"trajectory": get("trajectory", name)})), ns)
+    assert ns["t_desired"] is get("trajectory", name).desired
 
 
 @pytest.mark.parametrize(

@@ -9,6 +9,7 @@ to the thrust.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,8 +24,27 @@ G, RHO = 9.81, 1.225
 PRESETS = ("paper", "crazyflie", "hummingbird", "hexarotor")
 
 
-def test_the_shipped_vehicles():
-    assert set(PRESETS) <= set(preset_names())
+def test_the_shipped_vehicles_are_the_docs_table():
+    # docs/vehicles.md's table: rotor count, mass, hover speed and thrust-to-weight per preset
+    page = (Path(__file__).resolve().parents[1] / "docs" / "vehicles.md").read_text()
+    rows = {}
+    for line in page.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) == 7 and cells[0].startswith("`") and cells[2].isdigit():
+            rows[cells[0].split("`")[1]] = cells
+    assert set(rows) == set(preset_names()) and set(PRESETS) <= set(rows)
+    for name, (_, _, n, m, hover, tw, _) in rows.items():
+        cfg = quadwind.load("hover", [f"vehicle.preset={name}"])
+        veh = build_vehicle(cfg)
+        assert len(veh.spin) == int(n), name
+        assert cfg.vehicle.mass == pytest.approx(float(m)), name
+        om = math.sqrt(veh.m * veh.g / (len(veh.spin) * veh.kT))
+        assert om == pytest.approx(float(hover), rel=5e-3), name
+        if tw[0].isdigit():
+            ratio = len(veh.spin) * veh.kT * veh.max_rotor_speed**2 / (veh.m * veh.g)
+            assert ratio == pytest.approx(float(tw), rel=5e-3), name
+        else:
+            assert math.isinf(veh.max_rotor_speed), name
 
 
 @pytest.mark.parametrize("preset", PRESETS)

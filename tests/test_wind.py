@@ -1,7 +1,7 @@
 """The wind field (Eqs. 38-50, 56-61): shear, intensities, schedules, Dryden statistics.
 
 The turbulence tests check the discretised filters against their specification, the
-MIL-HDBK-1797 Dryden spectra of NOTES.md ("Wind"), with tolerances set from the standard
+MIL-HDBK-1797 Dryden spectra (docs/turbulence.md), with tolerances set from the standard
 error of each estimator for the record length used (stated next to each check).  Every
 random record has a fixed seed, so the tests are deterministic.
 """
@@ -108,7 +108,7 @@ def _ensemble_switch(P, rng, m, h, n1, p1, n2, p2):
 
 
 # --------------------------------------------------------------------------------------
-# analytic Dryden spectra (NOTES.md, "Wind"), one-sided per Hz in temporal frequency
+# analytic Dryden spectra (docs/turbulence.md), one-sided per Hz in temporal frequency
 
 
 def psd_u(f, sigma, L, V):
@@ -184,7 +184,7 @@ def test_intensities_at_5m_match_notes():
     got = intensities(W, 5.0, codes.LAW_NOTES, 0.1)
     for g, r, notes in zip(got, hand, (0.224, 0.146, 0.091), strict=True):
         assert g == pytest.approx(r * W, rel=1e-12)
-        assert g / W == pytest.approx(notes, abs=6e-4)  # NOTES.md rounds to 3 decimals
+        assert g / W == pytest.approx(notes, abs=6e-4)  # the reading rounds to 3 decimals
     # proportional to W, decreasing with height
     assert intensities(2 * W, 5.0, codes.LAW_NOTES, 0.1)[0] == pytest.approx(2 * got[0])
     assert intensities(W, 50.0, codes.LAW_NOTES, 0.1)[0] < got[0]
@@ -209,7 +209,7 @@ def test_scale_lengths_at_5m_match_notes():
 
 
 def gamma_s1(t):
-    """Eq. (59) as read in NOTES.md, rad."""
+    """Eq. (59) as read in docs/interpretations.md, rad."""
     if t < 30:
         return 0.0
     if t < 50:

@@ -14,7 +14,7 @@ import math
 
 from numba import njit
 
-LAW_NOTES = 0  # sigma/W = c1 (1/z)^0.01 - c2 (NOTES.md reading of Eqs. 45-47)
+LAW_NOTES = 0  # sigma/W = c1 (1/z)^0.01 - c2 (docs/interpretations.md reading of Eqs. 45-47)
 LAW_LOG = 1  # sigma_u/W = 1/ln(z/0.01), sigma_v = 0.8 sigma_u, sigma_w = 0.5 sigma_u
 
 AIRSPEED_RELATIVE = 0  # |mean wind - v|, floored
@@ -33,7 +33,7 @@ GENERAL_PAPER = (1.0, math.inf, math.inf, 1.0)
 def intensities(W, z, law, min_height):
     """Turbulence intensities ``sigma_u, sigma_v, sigma_w`` (m/s) at height ``z``.
 
-    ``LAW_NOTES`` (default, NOTES.md reading of Eqs. 45-47):
+    ``LAW_NOTES`` (default, the reading of Eqs. 45-47 in docs/interpretations.md):
     ``sigma/W = c1 (1/z)^0.01 - c2`` with (3.51, 3.23), (2.13, 1.95), (1.17, 1.06).
     ``LAW_LOG``: ``sigma_u/W = 1/ln(z/0.01)``, ``sigma_v = 0.8 sigma_u``,
     ``sigma_w = 0.5 sigma_u``.  ``W`` is the local mean speed ``W(z)``; negative values

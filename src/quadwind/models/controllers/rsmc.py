@@ -3,7 +3,7 @@
 Position (Eqs. 64-70): ``xi = v_e + Lp r_e``,
 ``u1 = m (r_d'' - Lp v_e - Keta_p s(xi) - Ksig_p xi - Kdel_p s(xi))``.
 
-Attitude (Eqs. 72-78, exact form as corrected in NOTES.md and docs/interpretations.md):
+Attitude (Eqs. 72-78, exact form as corrected in docs/interpretations.md):
 ``zeta = w_e + La sgn(p0) p``,
 ``u2 = J [-Keta_a s(zeta) - Ksig_a zeta - Kdel_a s(zeta) - La/2 sgn(p0) (p0 I + [p]x) w_e
 + R_e^T w_d' - w_e x (R_e^T w_d)] + w x J w``, which makes

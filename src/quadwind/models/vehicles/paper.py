@@ -1,4 +1,4 @@
-"""The paper's quadrotor layout (Eqs. 4-8; NOTES.md, "The vehicle").
+"""The paper's quadrotor layout (Eqs. 4-8; docs/equations.md).
 
 Figure 1 is missing from the extraction; ``J = diag(4 m_r a^2, 4 m_r b^2, 4 m_r (a^2 + b^2))``
 (Eq. 8) puts the rotors at ``|y| = a`` (``vehicle.a``), ``|x| = b`` (``vehicle.b``): rotor 1

@@ -4,7 +4,7 @@ A *study* (a TOML file, or a built-in id from ``src/quadwind/studies/``) names a
 scenario, fixed overrides, the grid axes to vary, random dispersions, the metrics to keep
 and the summaries to draw; ``docs/sweeps.md`` describes the schema.  :func:`run_sweep`
 expands it into grid points, cuts each point's seeds into chunks, runs every chunk as one
-Dask task (one :func:`quadwind.batch.simulate_batch` call), and writes one Parquet file per
+Dask task (one :func:`quadwind.runs.batch.simulate_batch` call), and writes one Parquet file per
 finished chunk under ``DIR/results/``.
 
 Keys and resuming
