@@ -14,13 +14,13 @@ What is covered
   from the relative wind ``W = R^T (v_wind - v) + w_turb``;
 * the mean wind: piecewise-linear speed and direction schedules, power-law shear (Eq. 41);
 * the equations of motion (Eqs. 16-21) and classical RK4 with a first-order motor lag;
-* the PD (Eqs. 62-63) and RSMC (Eqs. 64-78, docs/interpretations.md form) laws for the hover and circle
-  paths, and a closed loop :func:`fly` that mirrors ``quadwind.kernels.loop.run_flight``
-  for every configuration without Dryden turbulence.
+* the PD (Eqs. 62-63) and RSMC (Eqs. 64-78, docs/interpretations.md form) laws for the hover
+  and circle paths, and a closed loop :func:`fly` that mirrors
+  ``quadwind.kernels.loop.run_flight`` for every configuration without Dryden turbulence.
 
-Conventions are those of quadwind.state and docs/equations.md: E-frame z up, ``q = [e0, e1, e2, e3]`` scalar first,
-Hamilton, body-to-earth (``x_E = R(q) x_B``), ``w`` the body rate in B.  The state is
-``x = [r (3), v (3), q (4), w (3)]``.
+Conventions are those of quadwind.state and docs/equations.md: E-frame z up,
+``q = [e0, e1, e2, e3]`` scalar first, Hamilton, body-to-earth (``x_E = R(q) x_B``), ``w``
+the body rate in B.  The state is ``x = [r (3), v (3), q (4), w (3)]``.
 """
 
 from __future__ import annotations
@@ -391,7 +391,8 @@ def feedforward(cfg, t, P: Params):
     Hover: level at the heading, ``w_d = w_d' = 0``.  Circle: the thrust ``m r_d'' - f_g``
     is constant in the frame yawed by ``psi_d = omega0 t + psi0``, so the tilt is constant,
     ``q_ff = qz(psi_d) (x) w`` turns at ``omega0`` about E z and ``w_d = R(w)^T [0, 0, omega0]``,
-    ``w_d' = 0`` (docs/interpretations.md: ``omega0 [0, sin phi_d, cos phi_d]`` for ``psi0 = pi/2``).
+    ``w_d' = 0`` (docs/interpretations.md: ``omega0 [0, sin phi_d, cos phi_d]`` for
+    ``psi0 = pi/2``).
     """
     rd, vd, ad, psi = path(cfg, t)
     f = P.m * ad + np.array([0.0, 0.0, P.m * P.g])
@@ -412,8 +413,8 @@ def _switch(x, cfg):
 
 
 class Controller:
-    """PD (Eqs. 62-63) or RSMC (Eqs. 64-78) with the corrections of docs/interpretations.md; keeps the memory
-    of the numerical ``w_d`` option."""
+    """PD (Eqs. 62-63) or RSMC (Eqs. 64-78) with the corrections of docs/interpretations.md;
+    keeps the memory of the numerical ``w_d`` option."""
 
     def __init__(self, cfg, P: Params):
         self.cfg = cfg
