@@ -6,13 +6,10 @@ and of no other; a plug-in edited only in its comments loads the machine code co
 before, in a new process, and an edit of one line of its arithmetic compiles again.
 """
 
-import json
 import os
-import subprocess
-import sys
 import textwrap
 
-from test_plugins import PROBE_WIND, WIND_V1
+from test_plugins import PROBE_WIND, WIND_V1, _probe
 
 from quadwind import fingerprint
 from quadwind.fingerprint import code_digest, dependency_digest, package_imports
@@ -90,14 +87,6 @@ def test_an_edit_changes_the_digest_of_what_imports_it_and_nothing_else(tmp_path
     assert after["models/a.py"] != before["models/a.py"]
     assert after["models/b.py"] == before["models/b.py"]
     fingerprint._graph.cache_clear()
-
-
-def _probe(script, plugin, env):
-    p = subprocess.run(
-        [sys.executable, str(script), str(plugin)], capture_output=True, text=True, env=env
-    )
-    assert p.returncode == 0, p.stderr[-2000:]
-    return json.loads(p.stdout.strip().splitlines()[-1])
 
 
 def test_a_plugin_edited_in_its_comments_loads_its_compiled_kernel_and_its_code_compiles(

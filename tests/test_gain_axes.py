@@ -38,26 +38,20 @@ def _se3(gains):
     return np.array(s.f), np.array(s.u2), ex, ev
 
 
-@pytest.mark.parametrize("gain", ["kx", "kv"])
+@pytest.mark.parametrize("gain", ["kx", "kv", "kR", "kW"])
 @pytest.mark.parametrize("axis", [0, 1, 2])
-def test_se3_position_gain_of_one_axis_moves_only_that_axis_of_the_force(gain, axis):
-    Fd, _, ex, ev = _se3(BASE)
+def test_se3_gain_of_one_axis_moves_only_that_axis_of_its_output(gain, axis):
+    # kx, kv act on the desired force F_d (E), kR, kW on the moment (B)
+    out = 0 if gain in ("kx", "kv") else 1
+    before = _se3(BASE)
     changed = {k: list(v) for k, v in BASE.items()}
     changed[gain][axis] *= 1.5
-    Fd2, _, _, _ = _se3(changed)
+    after = _se3(changed)
     others = [i for i in range(3) if i != axis]
-    np.testing.assert_array_equal(Fd2[others], Fd[others])
-    err = (ex if gain == "kx" else ev)[axis]
-    assert Fd2[axis] - Fd[axis] == pytest.approx(-0.5 * BASE[gain][axis] * err, rel=1e-9)
-
-
-@pytest.mark.parametrize("gain", ["kR", "kW"])
-@pytest.mark.parametrize("axis", [0, 1, 2])
-def test_se3_attitude_gain_of_one_axis_moves_only_that_axis_of_the_moment(gain, axis):
-    _, M, _, _ = _se3(BASE)
-    changed = {k: list(v) for k, v in BASE.items()}
-    changed[gain][axis] *= 1.5
-    _, M2, _, _ = _se3(changed)
-    others = [i for i in range(3) if i != axis]
-    np.testing.assert_array_equal(M2[others], M[others])
-    assert abs(M2[axis] - M[axis]) > 1e-6
+    np.testing.assert_array_equal(after[out][others], before[out][others])
+    if out == 0:  # F_d moves by the gain's change times that axis's error
+        err = (before[2] if gain == "kx" else before[3])[axis]
+        expected = -0.5 * BASE[gain][axis] * err
+        assert after[0][axis] - before[0][axis] == pytest.approx(expected, rel=1e-9)
+    else:
+        assert abs(after[1][axis] - before[1][axis]) > 1e-6
