@@ -2,6 +2,10 @@
 
 A run directory is written into a temporary sibling and renamed into place at the end,
 so a failure never leaves a half-written directory behind.
+
+The functions take a :class:`quadwind.sim.Result` (its data: ``config``, ``columns``,
+``data``, ``status``) without importing ``quadwind.sim``: this module sits below it, and
+``Result.save`` calls it.
 """
 
 from __future__ import annotations
@@ -19,8 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from . import outdir
-from .config import ConfigError, dumps_toml
-from .sim import Result, config_hash
+from .config import ConfigError, config_hash, dumps_toml
 
 
 def version() -> str:
@@ -101,7 +104,7 @@ def _batch(schema, data):
 RUN_FORMATS = ("parquet", "csv")
 
 
-def write_timeseries(path: Path, result: Result, fmt: str = "parquet") -> Path:
+def write_timeseries(path: Path, result, fmt: str = "parquet") -> Path:
     """Write the logged columns; units go into the Parquet schema (or a CSV sidecar).
 
     Parquet is written in row groups of :data:`ROW_GROUP` rows, so a long run needs no
@@ -136,7 +139,7 @@ def write_parquet(path: Path, names, data, extra_meta, units, docs) -> None:
 MODEL_FAMILIES = ("controller", "trajectory", "wind", "turbulence", "vehicle")
 
 
-def metrics_json(result: Result) -> str:
+def metrics_json(result) -> str:
     """``metrics.json`` of a run: its metrics with their units (docs/metrics.md)."""
     from .metrics import METRIC_UNITS
 
@@ -155,7 +158,7 @@ def metrics_json(result: Result) -> str:
     return json.dumps(doc, indent=1) + "\n"
 
 
-def run_meta(result: Result, extra: dict | None = None, command: str = "") -> dict:
+def run_meta(result, extra: dict | None = None, command: str = "") -> dict:
     import numba
 
     cfg = result.config
@@ -283,7 +286,7 @@ def _swap_in(tmp: Path, out: Path, what: str = "--out") -> None:
 
 
 def write_run_files(
-    d: Path, result: Result, fmt: str = "parquet", extra_meta=None, command: str = ""
+    d: Path, result, fmt: str = "parquet", extra_meta=None, command: str = ""
 ) -> None:
     """Write the three files of a run into an existing directory ``d``."""
     write_timeseries(d / "timeseries.parquet", result, fmt)
@@ -295,7 +298,7 @@ def write_run_files(
 
 def write_run(
     out: Path,
-    result: Result,
+    result,
     fmt: str = "parquet",
     force: bool = False,
     command: str = "",

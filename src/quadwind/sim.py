@@ -9,21 +9,18 @@ model combination (:mod:`quadwind.dispatch`).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 import numbers
 import os
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from . import memory, plugins
 from . import metrics as metrics_mod
-from .config import Config, ConfigError
+from .config import Config, ConfigError, config_hash  # noqa: F401  (sim.config_hash)
 from .dispatch import (
     FLIGHT_FAMILIES,
     announce_if_compiling,
@@ -430,19 +427,6 @@ def turbulence_noise(cfg: Config, seed_seq: np.random.SeedSequence | None = None
     return rng.standard_normal((cfg.simulation.n_steps + 1, dim))
 
 
-def config_hash(cfg: Config) -> str:
-    """A stable hash of the fully resolved config (seed included) and its plug-in sources."""
-    data = cfg.to_dict()
-    if cfg.wind.replay and Path(cfg.wind.replay).is_file():  # its bytes, not only its path
-        with open(cfg.wind.replay, "rb") as f:  # a chunk at a time: a record may be large
-            data["replay_sha256"] = hashlib.file_digest(f, "sha256").hexdigest()
-    data["plugin_sources"] = [
-        cfg.selected(f).source.get("sha256", "") for f in ("controller", "trajectory", "wind")
-    ] + [cfg.selected(f).source.get("sha256", "") for f in ("turbulence", "vehicle")]
-    text = json.dumps(data, sort_keys=True, default=str, allow_nan=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
 # --------------------------------------------------------------------------------------
 # result
 
@@ -637,7 +621,7 @@ class Result:
         anything is refused unless ``force`` is true and quadwind wrote it (it is then
         replaced); a file quadwind did not write is never overwritten.  Returns the folder.
         """
-        from .output import RUN_FORMATS, write_run  # a convenience that calls up a layer
+        from .output import RUN_FORMATS, write_run  # pyarrow loads only when a run is saved
 
         if not isinstance(out, str | os.PathLike):
             raise ConfigError(f"Result.save(out={out!r}): out is a folder's path (str or Path)")

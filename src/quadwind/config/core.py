@@ -10,9 +10,12 @@ the same keys with the same messages.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 import numbers
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
@@ -69,7 +72,7 @@ class Config:
 
     def __post_init__(self):
         object.__setattr__(self, "models", MappingProxyType(dict(self.models)))
-        check_ranges(self)  # every number in its range before anything is derived from it
+        check_ranges(self, CORE)  # every number in its range before anything is derived from it
         dur = self.simulation.duration
         if self.wind.replay and self.wind.model == "power-law":
             # the file was not flown, and the run's hash then failed on it after the flight
@@ -394,3 +397,16 @@ __all__ = [
     "set_dotted",
     "with_values",
 ]
+
+
+def config_hash(cfg: Config) -> str:
+    """A stable hash of the fully resolved config (seed included) and its plug-in sources."""
+    data = cfg.to_dict()
+    if cfg.wind.replay and Path(cfg.wind.replay).is_file():  # its bytes, not only its path
+        with open(cfg.wind.replay, "rb") as f:  # a chunk at a time: a record may be large
+            data["replay_sha256"] = hashlib.file_digest(f, "sha256").hexdigest()
+    data["plugin_sources"] = [
+        cfg.selected(f).source.get("sha256", "") for f in ("controller", "trajectory", "wind")
+    ] + [cfg.selected(f).source.get("sha256", "") for f in ("turbulence", "vehicle")]
+    text = json.dumps(data, sort_keys=True, default=str, allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

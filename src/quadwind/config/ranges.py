@@ -182,11 +182,10 @@ def _check_fields(table: str, sec) -> None:
             check_value(name, kind, getattr(sec, f.name), positive_only(f))
 
 
-def check_ranges(cfg) -> None:
-    """Check every number of ``cfg`` (core and model sections) and the derived quantities."""
-    from .sections import CORE
-
-    for table in CORE:
+def check_ranges(cfg, core_tables) -> None:
+    """Check every number of ``cfg`` (the sections ``core_tables`` and the model sections) and
+    the derived quantities."""
+    for table in core_tables:
         check_section(table, getattr(cfg, table))
     for table, sec in cfg.models.items():
         check_section(table, sec)
