@@ -32,6 +32,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+from . import numba_private
 from .fingerprint import cache_root, dependency_digest, module_file
 
 FLIGHT_FAMILIES = ("controller", "trajectory", "wind", "turbulence")
@@ -231,56 +232,25 @@ def is_compiled(fn, args=None) -> bool:
     holds one signature may still compile another for half a minute.  Without ``args``:
     machine code for any signature.
     """
-    if not hasattr(fn, "overloads"):
+    if not numba_private.is_jitted(fn):
         return True  # NUMBA_DISABLE_JIT=1: a plain Python function, nothing compiles
-    cache = getattr(fn, "_cache", None)
-    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
     if args is None:
-        return bool(getattr(fn, "overloads", None)) or (bool(index) and os.path.isfile(index))
+        return numba_private.has_any_machine_code(fn)
     # numba's types of the arguments take ~2.5 ms to compute (every float of every tuple),
     # a few per cent of a batch flight: once per process and signature, found by the
     # fingerprints numba's dispatcher computes in C (~30 us)
     known = (id(fn), _fingerprints(args))
     if known in _known:
         return True
-    sig = _signature(fn, args)
-    if sig in fn.overloads:
-        found = True
-    elif not index or sig is None:
-        found = False
-    else:  # numba's own key for the signature in its cache index (what a call looks up first)
-        key = cache._index_key(sig, fn.targetctx.codegen())
-        found = key in cache._cache_file._load_index()
+    found = numba_private.has_machine_code(fn, _signature(fn, args))
     if found:
         _known.add(known)
     return found
 
 
 _known: set = set()
-
-
-def _fingerprints(args) -> tuple:
-    """A cheap key of the argument types: each argument's class and numba's C fingerprint."""
-    try:
-        from numba._dispatcher import compute_fingerprint
-    except ImportError:  # pragma: no cover - a numba without it: the types are the key
-        compute_fingerprint = None
-    out = []
-    for a in args:
-        try:
-            fp = compute_fingerprint(a) if compute_fingerprint else None
-        except (TypeError, ValueError, NotImplementedError):  # a Generator: its class says it
-            fp = None
-        out.append((type(a), fp))
-    return tuple(out)
-
-
-def _signature(fn, args):
-    """numba's types of ``args``, the key of ``fn``'s machine code; None if one has none."""
-    try:
-        return tuple(fn.typeof_pyval(a) for a in args)
-    except ValueError:  # a plug-in's bundle numba cannot type: the call says so, in context
-        return None
+_fingerprints = numba_private.type_fingerprints
+_signature = numba_private.argument_types
 
 
 @contextmanager
