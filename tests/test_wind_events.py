@@ -349,7 +349,8 @@ def test_a_replay_file_with_the_wind_off_is_refused_before_the_flight(tmp_path, 
 @pytest.mark.parametrize("fmt", ["csv", "parquet"])
 def test_a_replay_file_too_large_for_memory_is_refused_before_it_is_read(tmp_path, capsys, fmt):
     # it was read whole (the CSV as text, then lists of strings: ~15x its size) whatever the
-    # memory; now its samples are counted first and checked like the flight log
+    # memory; now its samples are estimated first (a CSV's from its size, at most one a
+    # minimal row) and checked like the flight log
     t = np.arange(20000) * 0.01
     f = tmp_path / f"big.{fmt}"
     if fmt == "csv":
@@ -361,7 +362,8 @@ def test_a_replay_file_too_large_for_memory_is_refused_before_it_is_read(tmp_pat
     assert main([*args, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "big." in err and "reading it needs about" in err, err
-    assert "20,000 samples x 4 columns" in err and "--max-memory" in err, err
+    samples = f"up to {f.stat().st_size // 8:,}" if fmt == "csv" else "up to 20,000"
+    assert f"{samples} samples x 4 columns" in err and "--max-memory" in err, err
     assert not out.exists()
 
 

@@ -362,7 +362,11 @@ def check(cfg: Config, max_memory: int | None = None, flight_log: bool = True) -
 
 
 def check_replay_memory(cfg: Config, max_memory: int | None = None) -> int:
-    """Refuse a measured-wind file too large to read into memory; return the bytes needed."""
+    """Refuse a measured-wind file too large to read into memory; return the bytes needed.
+
+    The estimate comes from the file's size (or a Parquet file's metadata), before it is
+    read: a count of its lines read the whole file, and a 2-GB line of it at once.
+    """
     if not cfg.wind.replay or cfg.selected("wind").name != "replay":
         return 0
     from .models.wind.replay import memory_needed
@@ -372,7 +376,7 @@ def check_replay_memory(cfg: Config, max_memory: int | None = None) -> int:
     if limit is not None and need > limit:
         raise ConfigError(
             f"wind.replay = {cfg.wind.replay!r}: reading it needs about {memory.fmt(need)} "
-            f"({rows:,} samples x {cols} columns), more than {memory.fmt(limit)} ({where}); "
+            f"(up to {rows:,} samples x {cols} columns), more than {memory.fmt(limit)} ({where}); "
             "thin the record (fewer samples) or cut it to the flight"
         )
     return need

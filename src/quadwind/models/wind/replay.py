@@ -19,6 +19,8 @@ from __future__ import annotations
 import csv
 import functools
 import math
+import os
+import stat
 from array import array
 from pathlib import Path
 from typing import NamedTuple
@@ -31,6 +33,9 @@ from ...schema import ConfigError
 from .. import MeanWind, register
 
 AFTER_END = {"error": 0, "hold": 1, "wrap": 2}
+#: The longest line a CSV may have, in characters: a row is a few numbers, and a line is held
+#: whole while it is read (a 2-GB file of one line took 4.4 GB before it was refused).
+MAX_LINE = 1 << 20
 UNITS = {"t": "s", "u": "m/s", "v": "m/s", "w": "m/s", "speed": "m/s", "direction_deg": "deg"}
 
 
@@ -49,6 +54,42 @@ class Replay(NamedTuple):
 
 def _fail(path, what):
     raise ConfigError(f"wind.replay = {str(path)!r}: {what}")
+
+
+def regular_file(path) -> os.stat_result:
+    """The ``stat`` of ``path`` if it is a regular file (or a link to one); else one line.
+
+    A device, a FIFO or a socket has no size to estimate the memory from, and reading one
+    may never end (``/dev/zero`` grew to 18 GB in 40 s; a FIFO blocked the open forever).
+    """
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        _fail(path, "no such file")
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte, which no path may hold
+        _fail(path, f"cannot read ({getattr(exc, 'strerror', None) or exc})")
+    if stat.S_ISDIR(st.st_mode):
+        _fail(path, "is a directory, not a file; give a CSV or Parquet file")
+    if not stat.S_ISREG(st.st_mode):
+        _fail(
+            path,
+            "is not a regular file (a device, a FIFO or a socket); give a CSV or Parquet file",
+        )
+    return st
+
+
+def _lines(f, path):
+    """The lines of text file ``f``, each at most :data:`MAX_LINE` characters, or one line."""
+    n = 0
+    while line := f.readline(MAX_LINE + 1):
+        n += 1
+        if len(line) > MAX_LINE and not line.endswith(("\n", "\r")):
+            _fail(
+                path,
+                f"row {n}: longer than {MAX_LINE:,} characters; a row holds a few numbers "
+                "(is it a CSV file?)",
+            )
+        yield line
 
 
 def _number(cell: str) -> float:
@@ -131,7 +172,7 @@ def _rows_csv(path: Path):
     units_seen = False
     cols: dict = {}
     lines = array("q")
-    reader = csv.reader(f)
+    reader = csv.reader(_lines(f, path))
     with f:
         try:
             for r in reader:
@@ -184,6 +225,8 @@ def _rows_csv(path: Path):
             _fail(path, f"not UTF-8 text ({_bad_utf8(path)}); save the file as UTF-8")
         except csv.Error as exc:
             _fail(path, f"row {reader.line_num + 1}: not CSV ({exc})")
+        except OSError as exc:  # /proc/self/mem opens, and its first read is EIO
+            _fail(path, f"cannot read ({exc.strerror or exc})")
     if header is None:
         _fail(path, "empty file")
     return {header[j]: np.frombuffer(c, dtype=float) for j, c in cols.items()}, lines
@@ -236,13 +279,16 @@ def _is_parquet(path: Path) -> bool:
 
 
 def memory_needed(path) -> tuple[int, int, int]:
-    """``(bytes, samples, columns)`` reading the file will take, at most; counted, not read.
+    """``(bytes, samples, columns)`` reading the file will take, at most; estimated, not read.
 
-    A CSV's lines (a pass over its bytes) times its header's columns, 8 bytes each, with the
-    line numbers and the u, v, w of the speed form; a Parquet file's from its metadata, the
-    Arrow table and its float64 copy.  0 for a file that cannot be opened (read_replay says why).
+    A CSV's samples from its size: a row holds at least one character in each column the
+    wind is read from and a separator after every field, so a file of ``S`` bytes holds at
+    most ``S // (columns + used)`` of them; each takes 8 bytes in every column read, its line
+    number and the working copies.  A Parquet file's from its metadata, the Arrow table and
+    its float64 copy.  A path that is not a regular file is refused here, before any read.
     """
     path = Path(path)
+    size = regular_file(path).st_size
     try:
         if _is_parquet(path):
             import pyarrow.parquet as pq
@@ -251,15 +297,17 @@ def memory_needed(path) -> tuple[int, int, int]:
             rows, cols = meta.num_rows, meta.num_columns
             return rows * cols * 8 * 2 + rows * 8 * 4, rows, cols
         with open(path, "rb") as f:
-            head = f.readline()
+            head = f.readline(MAX_LINE + 1)
             while head.lstrip().startswith(b"#"):  # comments before the header
-                head = f.readline()
-            rows, cols = 0, head.count(b",") + 1
-            while chunk := f.read(1 << 24):
-                rows += chunk.count(b"\n")
-        return rows * (cols + 5) * 8, rows, cols
+                head = f.readline(MAX_LINE + 1)
     except Exception:  # noqa: BLE001 (an unreadable file is read_replay's to name)
         return 0, 0, 0
+    names = {c.strip() for c in head.decode("utf-8", "replace").lstrip("\ufeff").split(",")}
+    cols = len(names)
+    # the speed form's u, v, w are three more columns; a header of neither form reads 4
+    used = len(names & set(UNITS)) or 4
+    rows = max(size - len(head), 0) // (cols + used)
+    return rows * (used + 8) * 8, rows, cols
 
 
 def read_replay(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -270,11 +318,7 @@ def read_replay(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     worker, builds every run's wind, and re-read a 500,000-row file (1.8 s) for each.
     """
     path = Path(path)
-    if path.is_dir():
-        _fail(path, "is a directory, not a file; give a CSV or Parquet file")
-    if not path.is_file():
-        _fail(path, "no such file")
-    st = path.stat()
+    st = regular_file(path)
     key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
     return tuple(a.copy() for a in _read(str(path), *key))
 

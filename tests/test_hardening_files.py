@@ -1,0 +1,119 @@
+"""Files a user can hand quadwind: measured-wind files that are no CSV or Parquet file.
+
+A measured-wind file that is a device, a FIFO or an unreadable pseudo-file is refused in one
+line naming it, before anything is read; a large record is estimated from its size before
+it is read, and a line too long for a CSV row is refused without holding it.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import subprocess
+import sys
+import tracemalloc
+
+import pytest
+
+import quadwind
+from quadwind.cli import main
+from quadwind.models.wind.replay import read_replay
+
+REPLAY = ["--set", "wind.enabled=true"]
+
+
+def refused(args, tmp_path, capsys, *words):
+    """``quadwind args --out tmp/out``: exit 2, one line holding ``words``, nothing written."""
+    out = tmp_path / "out"
+    code = main([*args, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("quadwind: error: ") and err.count("\n") == 1, err
+    for w in words:
+        assert w in err, err
+    assert not out.exists()
+    return err
+
+
+def _limited():
+    # the child may not grow past 3 GiB: without the check /dev/zero was read into memory
+    resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+
+
+@pytest.mark.parametrize("kind", ["device", "fifo"])
+def test_a_replay_that_is_not_a_regular_file_is_refused_before_it_is_opened(tmp_path, kind):
+    # /dev/zero grew to 18 GB in 40 s (the header was read as one endless line); a FIFO
+    # blocked the open forever
+    if kind == "device":
+        path = "/dev/zero"
+    else:
+        path = str(tmp_path / "wind.fifo")
+        os.mkfifo(path)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "quadwind", "run", "hover", *REPLAY]
+    cmd += ["--set", f"wind.replay={path}", "--out", str(out)]
+    try:
+        p = subprocess.run(
+            cmd, capture_output=True, text=True, timeout=60, preexec_fn=_limited, check=False
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"quadwind run with wind.replay = {path} did not end in 60 s")
+    assert p.returncode == 2, p.stderr
+    err = p.stderr.strip()
+    assert err.count("\n") == 0 and path in err and "not a regular file" in err, err
+    assert not out.exists()
+
+
+def test_an_unreadable_replay_names_the_file(tmp_path, capsys):
+    # /proc/self/mem is a regular file whose first read fails: "Input/output error", exit 1,
+    # without the file's name
+    err = refused(
+        ["run", "hover", *REPLAY, "--set", "wind.replay=/proc/self/mem"],
+        tmp_path,
+        capsys,
+        "wind.replay = '/proc/",
+        "cannot read (Input/output error)",
+    )
+    assert "mem'" in err, err
+
+
+def test_a_large_replay_is_estimated_from_its_size_before_it_is_read(tmp_path, capsys):
+    # a sparse 256-MiB file: a header, then zeros; its lines were counted by reading it,
+    # and its one long line was then read whole (a 2-GB one peaked at 4.4 GB)
+    f = tmp_path / "mast.csv"
+    f.write_bytes(b"t,u,v,w\n0")
+    os.truncate(f, 256 << 20)
+    err = refused(
+        ["run", "hover", *REPLAY, "--set", f"wind.replay={f}", "--max-memory", "1G"],
+        tmp_path,
+        capsys,
+        "mast.csv",
+        "reading it needs about",
+        "up to 33,554,431 samples x 4 columns",
+        "--max-memory",
+    )
+    assert "more than 1.0 GiB" in err, err
+
+
+def test_a_line_too_long_for_a_row_is_refused_without_holding_it(tmp_path, capsys):
+    f = tmp_path / "one-line.csv"
+    f.write_bytes(b"t,u,v,w\n0")
+    os.truncate(f, 256 << 20)
+    tracemalloc.start()
+    try:
+        with pytest.raises(quadwind.ConfigError) as exc:
+            read_replay(f)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    msg = str(exc.value)
+    assert "one-line.csv" in msg and "row 2: longer than 1,048,576 characters" in msg, msg
+    assert peak < 64 << 20, f"{peak / 2**20:.0f} MiB held to refuse it"
+    # the command line refuses it the same way, once the estimate fits
+    refused(
+        ["run", "hover", *REPLAY, "--set", f"wind.replay={f}", "--max-memory", "1T"],
+        tmp_path,
+        capsys,
+        "one-line.csv",
+        "row 2: longer than",
+    )
