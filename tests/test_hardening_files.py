@@ -1,8 +1,10 @@
-"""Files a user can hand quadwind: measured-wind files that are no CSV or Parquet file.
+"""Files and strings a user can hand quadwind: replay paths that are not files, and text.
 
 A measured-wind file that is a device, a FIFO or an unreadable pseudo-file is refused in one
 line naming it, before anything is read; a large record is estimated from its size before
-it is read, and a line too long for a CSV row is refused without holding it.
+it is read, and a line too long for a CSV row is refused without holding it.  A string
+holding a NUL byte is one line, exit 2; one holding other control characters is written to
+config.toml escaped, so that every written config reads back to the same config.
 """
 
 from __future__ import annotations
@@ -11,12 +13,17 @@ import os
 import resource
 import subprocess
 import sys
+import tomllib
 import tracemalloc
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import quadwind
 from quadwind.cli import main
+from quadwind.config import dumps_toml, with_values
+from quadwind.config import load as load_config
 from quadwind.models.wind.replay import read_replay
 
 REPLAY = ["--set", "wind.enabled=true"]
@@ -117,3 +124,81 @@ def test_a_line_too_long_for_a_row_is_refused_without_holding_it(tmp_path, capsy
         "one-line.csv",
         "row 2: longer than",
     )
+
+
+# --------------------------------------------------------------------------------------
+# strings: NUL bytes and control characters
+
+
+@pytest.mark.parametrize(
+    "how",
+    ["set-replay", "set-description", "file-replay", "file-plugin", "file-description"],
+)
+def test_a_nul_byte_in_a_string_is_one_line_exit_2(tmp_path, capsys, how):
+    # "internal error: ValueError: embedded null byte", exit 1, for a path; a description
+    # holding one wrote a config.toml that could not be read back
+    where, key = how.split("-")
+    args = ["run"]
+    if where == "set":
+        name = {"replay": "wind.replay", "description": "scenario.description"}[key]
+        args += ["hover", *REPLAY, "--set", f'{name}="a\\u0000b"']
+    else:
+        text = {
+            "replay": '[wind]\nenabled = true\nreplay = "a\\u0000b.csv"\n',
+            "plugin": '[plugins]\nfiles = ["a\\u0000b.py"]\n',
+            "description": '[scenario]\ndescription = "a\\u0000b"\n',
+        }[key]
+        f = tmp_path / "nul.toml"
+        f.write_text('base = "hover"\n' + text)
+        args += [str(f), "--allow-plugins"]
+    refused(args, tmp_path, capsys, "'a\\x00b", "holds a NUL byte", "without NUL bytes")
+
+
+def test_a_nul_byte_from_python_is_a_config_error():
+    cfg = quadwind.load("hover")
+    with pytest.raises(quadwind.ConfigError, match="scenario.description = 'a\\\\x00b': holds"):
+        with_values(cfg, {"scenario.description": "a\x00b"})
+    with pytest.raises(quadwind.ConfigError, match="plug-in 'p\\\\x00.py': holds a NUL byte"):
+        quadwind.load("hover", plugins=["p\x00.py"])
+
+
+def test_a_run_with_control_characters_in_its_strings_can_be_rerun(tmp_path, capsys):
+    # a newline in the description made config.toml invalid TOML ("Illegal character '\n'")
+    desc = 'line one\nline two\ttab \x1b[31mred\x1b[0m del\x7f bell\x07 "q" \\'
+    out = tmp_path / "run"
+    args = ["run", "hover", "--set", "simulation.duration=0.05"]
+    args += ["--set", f"scenario.description={dumps_toml({'v': desc})[4:].strip()}"]
+    assert main([*args, "--out", str(out)]) == 0, capsys.readouterr().err
+    first = load_config(str(out / "config.toml"))
+    assert first.scenario.description == desc
+    again = tmp_path / "again"
+    assert main(["run", str(out / "config.toml"), "--out", str(again)]) == 0
+    capsys.readouterr()
+    assert (again / "config.toml").read_text() == (out / "config.toml").read_text()
+
+
+CONTROL = st.sampled_from([chr(c) for c in [*range(1, 32), 127]] + ['"', "\\", "'", "#", "="])
+TEXT = st.text(
+    st.one_of(CONTROL, st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00")),
+    max_size=24,
+)
+
+
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(name=TEXT, description=TEXT)
+def test_every_written_config_reads_back_to_the_same_config(tmp_path, name, description):
+    cfg = with_values(
+        quadwind.load("hover"), {"scenario.name": name, "scenario.description": description}
+    )
+    text = dumps_toml(cfg.to_dict())
+    assert tomllib.loads(text)["scenario"]["description"] == description
+    f = tmp_path / "config.toml"
+    f.write_text(text, encoding="utf-8")
+    assert load_config(str(f)).to_dict() == cfg.to_dict()
+
+
+def test_a_key_holding_control_characters_is_written_quoted_and_escaped():
+    data = {"dispersions": {"a\nb": 1.0}, "s": {"k\x1b": "v\x7f"}}
+    assert tomllib.loads(dumps_toml(data)) == data

@@ -21,7 +21,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .fingerprint import cache_root
-from .schema import ConfigError
+from .schema import NUL, ConfigError
 
 PACKAGE = "quadwind_plugins"
 _LOADED: dict[str, types.ModuleType] = {}  # content hash -> module
@@ -99,6 +99,8 @@ def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
 
 def load_file(path) -> types.ModuleType:
     """Load (once) the plug-in file ``path`` and return its module; errors are one line."""
+    if "\x00" in str(path):  # Path would say 'no such file' with the NUL printed raw
+        raise ConfigError(f"plug-in {str(path)!r}: {NUL}")
     p = Path(path).expanduser()
     if p.is_dir():
         raise ConfigError(f"plug-in {path}: is a directory, not a file; a plug-in is one .py file")

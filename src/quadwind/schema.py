@@ -178,6 +178,10 @@ def whole_number(name: str, value: Any, what: str = "a whole number") -> int:
     raise ConfigError(f"{name} = {value!r}: must be {what}")
 
 
+#: What a string holding a NUL byte is told (config.files.refuse_nul says it of a file's).
+NUL = "holds a NUL byte (\\u0000); allowed: text without NUL bytes"
+
+
 def coerce(section: str, key: str, f: dataclasses.Field, value: Any):
     kind = f.metadata.get("kind", "float")
     name = f"{section}.{key}"
@@ -198,6 +202,8 @@ def coerce(section: str, key: str, f: dataclasses.Field, value: Any):
     elif kind == "strlist":
         if not isinstance(value, list | tuple) or any(not isinstance(x, str) for x in value):
             raise ConfigError(f"{name} = {value!r}: must be a list of strings")
+        if any("\x00" in x for x in value):
+            raise ConfigError(f"{name} = {list(value)!r}: {NUL}")
         v = tuple(value)
     elif kind == "int":
         v = whole_number(name, value)
@@ -208,6 +214,8 @@ def coerce(section: str, key: str, f: dataclasses.Field, value: Any):
     elif kind == "str":
         if not isinstance(value, str):
             raise ConfigError(f"{name} = {value!r}: must be a string")
+        if "\x00" in value:
+            raise ConfigError(f"{name} = {value!r}: {NUL}")
         if choices and value not in choices:
             raise ConfigError(
                 f"{name} = {value!r}: unknown; allowed: {', '.join(repr(c) for c in choices)}"

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import plugins as plugin_mod
-from ..schema import ConfigError, check_builtin_name, read_text
+from ..schema import NUL, ConfigError, check_builtin_name, read_text
 from .core import Config, from_dict, set_dotted
 
 
@@ -36,11 +36,32 @@ def builtin_text(name: str) -> str:
     return read_text(path, f"built-in {name}")
 
 
+def refuse_nul(value: Any, name: str, where: str = "") -> None:
+    """Refuse a NUL byte in any string or key of ``value``, parsed TOML data named ``name``.
+
+    No file name can hold one and no text needs one; a path holding one was "internal
+    error: embedded null byte" when it was resolved, and a description one an unreadable
+    config.toml.
+    """
+    if isinstance(value, str):
+        if "\x00" in value:
+            raise ConfigError(f"{where}{name} = {value!r}: {NUL}")
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            refuse_nul(k, f"{name}.{k}" if name else str(k), where)
+            refuse_nul(v, f"{name}.{k}" if name else str(k), where)
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            refuse_nul(v, f"{name}[{i}]", where)
+
+
 def _parse_toml(text: str, where: str) -> dict:
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: not valid TOML: {exc}") from None
+    refuse_nul(data, "", f"{where}: ")
+    return data
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -131,7 +152,9 @@ def apply_sets(data: dict, sets: list[str]) -> dict:
         if "=" not in s:
             raise ConfigError(f"--set {s}: must be section.key=value")
         k, v = s.split("=", 1)
-        set_dotted(data, k.strip(), parse_set_value(v.strip()))
+        value = parse_set_value(v.strip())
+        refuse_nul(value, k.strip(), "--set ")
+        set_dotted(data, k.strip(), value)
     return data
 
 

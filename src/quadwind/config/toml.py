@@ -8,6 +8,23 @@ from typing import Any
 
 from ..schema import ConfigError
 
+# TOML's basic strings hold no control character but the tab: each is escaped, or a
+# description holding a newline (or ESC, DEL) made a config.toml that could not be read back
+_ESCAPES = {
+    "\\": "\\\\",
+    '"': '\\"',
+    "\b": "\\b",
+    "\t": "\\t",
+    "\n": "\\n",
+    "\f": "\\f",
+    "\r": "\\r",
+}
+_SPECIAL = re.compile(r'[\\"\x00-\x1f\x7f]')
+
+
+def _toml_string(v: str) -> str:
+    return '"' + _SPECIAL.sub(lambda m: _ESCAPES.get(m[0], f"\\u{ord(m[0]):04x}"), v) + '"'
+
 
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
@@ -21,7 +38,7 @@ def _toml_value(v: Any) -> str:
             return "inf" if v > 0 else "-inf"
         return repr(v)
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return _toml_string(v)
     if isinstance(v, dict):
         return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
     if isinstance(v, list | tuple):
