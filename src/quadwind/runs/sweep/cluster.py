@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
 import re
 import signal
@@ -17,14 +18,34 @@ import threading
 from ...config import ConfigError
 
 _SCHEDULER = re.compile(r"^(tcp|tls|ws|wss|ucx)://(\[[0-9a-fA-F:]+\]|[^:/\s]+):(\d{1,5})/?$")
+#: Seconds a ``--scheduler`` has to answer Dask's handshake (``QUADWIND_SCHEDULER_TIMEOUT``).
+TIMEOUT = 20.0
+TIMEOUT_ENV = "QUADWIND_SCHEDULER_TIMEOUT"
 
 
-def check_scheduler(scheduler: str, timeout: float = 5.0) -> None:
-    """Refuse a ``--scheduler`` that is not ``PROTO://HOST:PORT`` or does not answer.
+def scheduler_timeout() -> float:
+    """The seconds of :data:`TIMEOUT`, or of ``QUADWIND_SCHEDULER_TIMEOUT`` when it is set."""
+    text = os.environ.get(TIMEOUT_ENV, "").strip()
+    if not text:
+        return TIMEOUT
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not 0 < v <= 3600:
+        raise ConfigError(f"{TIMEOUT_ENV}={text}: allowed: seconds, more than 0 and at most 3600")
+    return v
+
+
+def check_scheduler(scheduler: str, timeout: float | None = None) -> None:
+    """Refuse a ``--scheduler`` that is not ``PROTO://HOST:PORT`` or not a Dask scheduler.
 
     A TCP connect is tried first: a refused port fails in milliseconds, not after the Dask
-    client's connect timeout.
+    client's connect timeout.  Then Dask's handshake, within ``timeout`` seconds (default
+    :func:`scheduler_timeout`): the client's own waits forever for a listener that never
+    answers, and read an HTTP server's reply as a message of 3 EiB.
     """
+    timeout = scheduler_timeout() if timeout is None else timeout
     m = _SCHEDULER.match(scheduler)
     if not m or not 0 < int(m.group(3)) < 65536:
         raise ConfigError(
@@ -34,13 +55,52 @@ def check_scheduler(scheduler: str, timeout: float = 5.0) -> None:
         return  # not a TCP port to probe: the Dask client's connect decides
     host = m.group(2).strip("[]")
     try:
-        with socket.create_connection((host, int(m.group(3))), timeout=timeout):
+        with socket.create_connection((host, int(m.group(3))), timeout=min(timeout, 5.0)):
             pass
     except OSError as exc:
         raise ConfigError(
             f"--scheduler {scheduler}: cannot connect ({exc.strerror or exc}); is the "
             "scheduler running?"
         ) from None
+    if m.group(1) == "tcp":  # the others need their TLS or WebSocket setup first
+        _handshake(scheduler, timeout)
+
+
+def _handshake(scheduler: str, timeout: float) -> None:
+    """Refuse a TCP listener that does not answer Dask's handshake within ``timeout`` s."""
+    import asyncio
+
+    from distributed.comm import connect as dask_connect
+
+    async def probe():
+        comm = await asyncio.wait_for(dask_connect(scheduler, timeout=timeout), timeout)
+        await comm.close()
+
+    failed: list[BaseException] = []
+
+    def run():
+        try:
+            asyncio.run(probe())
+        except BaseException as exc:  # noqa: BLE001 (each kind is said below)
+            failed.append(exc)
+
+    # a thread of its own: asyncio.run cannot run inside a caller's event loop (a notebook)
+    worker = threading.Thread(target=run, name="quadwind-scheduler-probe", daemon=True)
+    worker.start()
+    worker.join(timeout + 5.0)
+    if not worker.is_alive() and not failed:
+        return
+    why = (
+        f"no answer to Dask's handshake in {timeout:g} s"
+        if worker.is_alive() or isinstance(failed[0], TimeoutError)
+        # an HTTP server's 'HTTP/1.1 400' read as a length is 3 EiB: a MemoryError
+        else "its answer is not Dask's handshake"
+    )
+    raise ConfigError(
+        f"--scheduler {scheduler}: not a Dask scheduler ({why}); give the address 'dask "
+        f"scheduler' prints (its port, 8786 by default, not the dashboard's); {TIMEOUT_ENV} "
+        "sets the wait"
+    )
 
 
 def connect(scheduler: str | None, workers: int, log):
@@ -57,7 +117,7 @@ def connect(scheduler: str | None, workers: int, log):
     if scheduler:
         check_scheduler(scheduler)
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout=f"{scheduler_timeout():g}s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
         try:

@@ -1,0 +1,105 @@
+"""``sweep``: a ``--scheduler`` that is no Dask scheduler, and a study naming plug-ins.
+
+A listener that is not a Dask scheduler (an HTTP server, a port that never answers) is one
+line, exit 2, within the handshake timeout, before anything is written; a study file's
+``[plugins]`` table is accepted under ``--allow-plugins``, as a scenario's is by ``run``.
+"""
+
+from __future__ import annotations
+
+import http.server
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+pytest.importorskip("distributed")
+
+STUDY = """
+[study]
+name = "tiny"
+base = "hover"
+seeds = 1
+
+[study.set]
+"simulation.duration" = 0.05
+
+[grid]
+"wind.speed" = [0.0]
+"""
+
+
+def _sweep(tmp_path, scheduler, timeout="2"):
+    """``quadwind sweep`` of a one-point study on ``scheduler``, in a child with a deadline."""
+    study = tmp_path / "tiny.toml"
+    study.write_text(STUDY)
+    out = tmp_path / "out"
+    env = {**os.environ, "QUADWIND_SCHEDULER_TIMEOUT": timeout}
+    cmd = [sys.executable, "-m", "quadwind", "sweep", str(study), "--scheduler", scheduler]
+    t0 = time.monotonic()
+    try:
+        p = subprocess.run(
+            [*cmd, "--out", str(out), "--no-progress"],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=90,
+            check=False,
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"quadwind sweep --scheduler {scheduler} did not end in 90 s")
+    assert not out.exists()
+    return p, time.monotonic() - t0
+
+
+def test_a_scheduler_address_of_an_http_server_is_not_a_dask_scheduler(tmp_path):
+    # Dask read 'HTTP/1.1 400' as a message length and tried to allocate 3 EiB: the user
+    # was told "out of memory; make the plan smaller"
+    server = http.server.HTTPServer(("127.0.0.1", 0), http.server.BaseHTTPRequestHandler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        addr = f"tcp://127.0.0.1:{server.server_address[1]}"
+        p, _ = _sweep(tmp_path, addr)
+    finally:
+        server.shutdown()
+        server.server_close()
+    err = p.stderr.strip()
+    assert p.returncode == 2, err
+    assert err.count("\n") == 0 and f"--scheduler {addr}: not a Dask scheduler" in err, err
+    assert "out of memory" not in err
+
+
+def test_a_scheduler_address_that_never_answers_times_out_in_one_line(tmp_path):
+    # a listener that accepts and says nothing: no output after 180 s
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen(8)
+        addr = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+        p, took = _sweep(tmp_path, addr, timeout="2")
+    err = p.stderr.strip()
+    assert p.returncode == 2, err
+    assert err.count("\n") == 0 and "not a Dask scheduler" in err, err
+    assert "no answer to Dask's handshake in 2 s" in err and "QUADWIND_SCHEDULER_TIMEOUT" in err
+    assert took < 60, took
+
+
+def test_the_scheduler_timeout_variable_is_checked(tmp_path):
+    p, _ = _sweep(tmp_path, "tcp://127.0.0.1:9", timeout="soon")
+    err = p.stderr.strip()
+    assert p.returncode == 2 and err.count("\n") == 0, err
+    assert "QUADWIND_SCHEDULER_TIMEOUT=soon: allowed: seconds" in err, err
+
+
+def test_the_default_scheduler_timeout_is_the_documented_20_s(monkeypatch):
+    from pathlib import Path
+
+    from quadwind.runs.sweep.cluster import scheduler_timeout
+
+    monkeypatch.delenv("QUADWIND_SCHEDULER_TIMEOUT", raising=False)
+    assert scheduler_timeout() == 20.0
+    page = (Path(__file__).resolve().parents[1] / "docs" / "sweeps.md").read_text()
+    assert "QUADWIND_SCHEDULER_TIMEOUT" in page and "20 s" in page
