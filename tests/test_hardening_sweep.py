@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import http.server
 import os
+import shutil
 import socket
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -103,3 +105,68 @@ def test_the_default_scheduler_timeout_is_the_documented_20_s(monkeypatch):
     assert scheduler_timeout() == 20.0
     page = (Path(__file__).resolve().parents[1] / "docs" / "sweeps.md").read_text()
     assert "QUADWIND_SCHEDULER_TIMEOUT" in page and "20 s" in page
+
+
+# --------------------------------------------------------------------------------------
+# a study's [plugins]
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "plugins"
+PLUGIN_STUDY = """
+[plugins]
+files = ["plug/spiral.py"]
+
+[study]
+name = "helix"
+base = "calm"
+seeds = 1
+
+[study.set]
+"simulation.duration" = 0.05
+"trajectory.kind" = "spiral"
+
+[grid]
+"spiral.climb" = [0.1, 0.25]
+"""
+
+
+def _plugin_study(tmp_path) -> Path:
+    (tmp_path / "plug").mkdir()
+    shutil.copy(EXAMPLES / "spiral.py", tmp_path / "plug" / "spiral.py")
+    study = tmp_path / "helix.toml"
+    study.write_text(PLUGIN_STUDY)
+    return study
+
+
+def test_a_study_naming_plugins_loads_them_under_allow_plugins(tmp_path):
+    # sweep --help says a study may name [plugins]; the study was refused as 'unknown table'
+    from quadwind.runs.sweep import load_study
+
+    study = load_study(str(_plugin_study(tmp_path)), allow_plugins=True)
+    assert [p.config.models["spiral"].climb for p in study.points] == [0.1, 0.25]
+    plugin = str((tmp_path / "plug" / "spiral.py").resolve())
+    assert all(p.config.plugins.files == (plugin,) for p in study.points)
+
+
+def test_a_study_naming_plugins_is_refused_without_allow_plugins(tmp_path, capsys):
+    from quadwind.cli import main
+
+    study = _plugin_study(tmp_path)
+    out = tmp_path / "out"
+    assert main(["sweep", str(study), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "helix.toml: names plug-in files" in err, err
+    assert "spiral.py" in err and "--allow-plugins" in err, err
+    assert not out.exists()
+
+
+def test_sweep_help_says_what_a_study_may_name():
+    from quadwind.runs.sweep.study import TOP_TABLES
+
+    p = subprocess.run(
+        [sys.executable, "-m", "quadwind", "sweep", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "study names in [plugins]" in " ".join(p.stdout.split())
+    assert "plugins" in TOP_TABLES

@@ -19,7 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from ... import config as config_mod
+from ... import plugins as plugin_mod
 from ...config import Config, ConfigError
+from ...config.files import refuse_nul
 from ...fingerprint import code_fingerprint
 from ...metrics import METRICS_VERSION, NUMERIC_METRICS
 from ...schema import check_builtin_name, read_text
@@ -66,7 +68,7 @@ QUICK_KEYS = {
 }
 
 
-TOP_TABLES = ("study", "grid", "random", "summary", "quick")
+TOP_TABLES = ("study", "grid", "random", "summary", "quick", "plugins")
 
 
 DEFAULT_SUMMARY_METRICS = ("rms_pos_after20", "peak_rotor_after20", "power_ratio")
@@ -139,9 +141,33 @@ def _read_study(source: str) -> tuple[dict, Path | None]:
             )
         text, here = read_text(path), None
     try:
-        return tomllib.loads(text), here
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    refuse_nul(data, "", f"{source}: ")
+    return data, here
+
+
+def _load_plugins(data: dict, source: str, here: Path | None, allow: bool) -> None:
+    """Load the files of a study's ``[plugins]`` (relative to the study file), if allowed.
+
+    As a scenario's: opening a study must not run code the user did not ask for.
+    """
+    table = data.get("plugins")
+    if table is None:
+        return
+    files = table.get("files", []) if isinstance(table, dict) else None
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        raise ConfigError(f"{source}: [plugins] files must be a list of file paths")
+    _check_table_keys(table, {"files": ""}, f"{source}: [plugins]")
+    root = here if here is not None else Path.cwd()
+    paths = [str((root / f).resolve()) for f in files]
+    if paths and not allow:
+        raise ConfigError(
+            f"{source}: names plug-in files ({', '.join(paths)}), which run code when "
+            "loaded; allow them with --allow-plugins (allow_plugins=True from Python)"
+        )
+    plugin_mod.load_files(paths)
 
 
 def _flatten(table: dict, where: str, leaf) -> dict:
@@ -212,6 +238,8 @@ def load_study(source: str, quick: bool = False, allow_plugins: bool = False) ->
     st = data.get("study")
     if not isinstance(st, dict):
         raise ConfigError(f"{source}: missing [study] table (with at least base = ...)")
+    # before the base: the models of the study's plug-ins are keys the base and grid may name
+    _load_plugins(data, source, here, allow_plugins)
     _check_table_keys(st, STUDY_KEYS, f"{source}: [study]")
     base = st.get("base")
     if not isinstance(base, str) or not base:
