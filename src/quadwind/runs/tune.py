@@ -27,12 +27,24 @@ Resuming
     state is not stored: a resumed study's sampler is seeded by ``--seed`` and the number
     of trials so far, so it proposes other points than an uninterrupted one would, and not
     the first session's again (each finished trial's score is exact either way).
+    One tune at a time works in a folder (an ``flock`` on the folder, released when the
+    process ends): a second one, resumed or new, is refused; it marked the first's running
+    trial failed, and the first died at its next ``tell``.  A ``tune.json`` or ``optuna.db``
+    that cannot be read as this tune's is refused in one line naming it.  ``optuna.db`` is
+    made under another name and renamed once its study exists, so a database cut off while
+    it was made (a full disk, a kill) is never taken for a study; a write that fails later
+    (a full disk) is one line naming the file, and the finished trials stay (SQLite's
+    transactions).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +62,7 @@ HELDOUT_START = 1_000_000  # the held-out runs follow every training run (at mos
 #: Most trials of one study: the TPE sampler's cost per trial grows with the trials before it.
 MAX_TRIALS = 100_000
 STUDY = "quadwind-tune"
+DB = "optuna.db"
 SAMPLERS = ("tpe", "random")
 
 
@@ -239,7 +252,56 @@ def evaluate(cfg: Config, spec: TuneSpec, start: int, n: int, threads: int = 0):
 
 def _storage(out: Path):
     optuna = require("optuna", "tune")
-    return optuna.storages.RDBStorage(f"sqlite:///{out / 'optuna.db'}")
+    return optuna.storages.RDBStorage(f"sqlite:///{out / DB}")
+
+
+def _first_line(exc: BaseException) -> str:
+    # sqlalchemy's messages carry the SQL and a link after the first line
+    orig = getattr(exc, "orig", None) or exc
+    text = str(orig).strip()
+    return text.splitlines()[0] if text else type(orig).__name__
+
+
+def _create_storage(out: Path) -> None:
+    """Make ``out/optuna.db`` with its (empty) study, under another name first.
+
+    A database cut off while it was made (a full disk: an ``OperationalError`` with its SQL)
+    was left as optuna.db, for a resume to trust.
+    """
+    optuna = require("optuna", "tune")
+    part = out / (DB + ".part")
+    for f in (part, out / (DB + ".part-journal")):  # a kill's leftovers: quadwind's names
+        f.unlink(missing_ok=True)
+    try:
+        storage = optuna.storages.RDBStorage(f"sqlite:///{part}")
+        optuna.create_study(study_name=STUDY, storage=storage)
+        storage.engine.dispose()
+    except Exception as exc:  # noqa: BLE001 (sqlalchemy's, optuna's: the file is why)
+        for f in (part, out / (DB + ".part-journal")):
+            f.unlink(missing_ok=True)
+        raise _write_error(out / DB, exc) from None
+    os.replace(part, out / DB)
+
+
+def _write_error(db: Path, exc: BaseException) -> OSError:
+    why = _first_line(exc)
+    code = errno.ENOSPC if "full" in why else errno.EIO
+    return OSError(code, f"cannot write the tuning study ({why})", str(db))
+
+
+def _open_study(out: Path, sampler):
+    """The study of ``out/optuna.db`` (made first if there is none); a bad file is one line."""
+    optuna = require("optuna", "tune")
+    db = out / DB
+    if not db.exists():
+        _create_storage(out)
+    try:
+        return optuna.load_study(study_name=STUDY, storage=_storage(out), sampler=sampler)
+    except Exception as exc:  # noqa: BLE001 (a file that is no study: its reason is said)
+        raise ConfigError(
+            f"{db}: not a readable tuning study ({_first_line(exc)}); tune into a new --out "
+            "folder, or delete the folder's optuna.db and tune.json to start again"
+        ) from None
 
 
 def _recover(study, optuna) -> int:
@@ -263,9 +325,7 @@ def run_study(base: Config, spec: TuneSpec, out: Path, progress=None, threads: i
             return optuna.samplers.TPESampler(seed=seed, n_startup_trials=min(10, spec.trials))
         return optuna.samplers.RandomSampler(seed=seed)
 
-    study = optuna.create_study(
-        study_name=STUDY, storage=_storage(out), sampler=sampler(spec.seed), load_if_exists=True
-    )
+    study = _open_study(out, sampler(spec.seed))
     if study.trials:
         # resumed: a sampler seeded as the first session's proposed that session's points
         # again (trial 3 flew trial 1's gains to the last digit); one seeded by the seed and
@@ -375,15 +435,31 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
     the same :class:`TuneSpec`.
     """
     from .. import outdir
-    from ..output import write_text_atomic
 
     # a file, '', a read-only place, the working directory: refused as for every --out
     out = outdir.check_target(out)
     marker = out / "tune.json"
+    if resume and not marker.is_file():
+        raise ConfigError(f"--resume: {out} holds no tuning study (no tune.json); start one")
+    if not resume and out.is_dir() and any(out.iterdir()):
+        raise ConfigError(
+            f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
+        )
+    search_space(base, spec.space)  # refuse a bad space before anything is written
+    check_duration(base, spec.objective)
+    made = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    with _locked(out, made):
+        return _tune(base, spec, out, resume, progress, command)
+
+
+def _tune(base: Config, spec: TuneSpec, out: Path, resume: bool, progress, command: str):
+    from ..output import write_text_atomic
+
+    marker = out / "tune.json"
     if resume:
-        if not marker.is_file():
-            raise ConfigError(f"--resume: {out} holds no tuning study (no tune.json); start one")
-        old = json.loads(marker.read_text()).get("spec") or {}
+        meta = _read_marker(marker)
+        old = meta["spec"]
         new = spec.to_json()
         # more (or fewer) trials is what resuming is for; anything else is another study
         diff = sorted(k for k in new if k != "trials" and old.get(k) != new[k])
@@ -395,21 +471,25 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
 
             was = "; ".join(f"{k} {short(old.get(k))}, now {short(new[k])}" for k in diff)
             raise ConfigError(f"--resume: {out} was tuned with other settings ({was})")
-    elif out.is_dir() and any(out.iterdir()):
-        raise ConfigError(
-            f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
-        )
-    search_space(base, spec.space)  # refuse a bad space before anything is written
-    check_duration(base, spec.objective)
-    out.mkdir(parents=True, exist_ok=True)
-    if resume:
-        meta = json.loads(marker.read_text())
+        if (out / DB).exists():
+            _open_study(out, None)  # a corrupt database: refused before tune.json changes
         meta.update(spec=spec.to_json(), status="running")
         write_text_atomic(marker, json.dumps(meta, indent=1, default=float) + "\n")
     else:
+        if any(out.iterdir()):  # a tune that started here since the check above
+            raise ConfigError(
+                f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
+            )
         write_text_atomic(marker, json.dumps({"spec": spec.to_json(), "status": "running"}) + "\n")
     t0 = time.perf_counter()
-    study = run_study(base, spec, out, progress, threads=0)
+    optuna = require("optuna", "tune")
+    sqlalchemy = require("sqlalchemy", "tune")
+    try:
+        study = run_study(base, spec, out, progress, threads=0)
+    except (sqlalchemy.exc.OperationalError, optuna.exceptions.StorageInternalError) as exc:
+        # a full disk: an OperationalError with its SQL, or optuna's wrapper of one at a
+        # commit ("... e.g. exceeding max length"); the trials finished so far are kept
+        raise _write_error(out / DB, exc.__cause__ or exc) from None
     summary = summarize(base, spec, study)
     best = best_config(base, study)
     check_only_gains(base, best, base.selected("controller").table)
@@ -420,6 +500,47 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
     meta = {"spec": spec.to_json(), "status": "done", **summary}
     write_text_atomic(marker, json.dumps(meta, indent=1, default=float) + "\n")
     return summary
+
+
+@contextlib.contextmanager
+def _locked(out: Path, made: bool):
+    """Hold an exclusive ``flock`` on folder ``out``; refuse if another tune holds it.
+
+    On the folder itself, not a file in it: nothing is left behind, and ``tune.json`` is
+    replaced (a new inode) at every write.  ``made``: the folder is this call's, removed if
+    refused.
+    """
+    fd = os.open(out, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if made:
+                with contextlib.suppress(OSError):
+                    out.rmdir()
+            raise ConfigError(
+                f"--out {out}: another quadwind tune is running in it (one at a time in a "
+                "folder); wait for it to end, or stop it, then --resume"
+            ) from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _read_marker(marker: Path) -> dict:
+    """``tune.json`` of a tune to resume; one that is not this tune's is one line naming it."""
+    text = read_text(marker)  # not UTF-8: one line
+    try:
+        meta = json.loads(text)
+    except ValueError as exc:
+        meta = exc
+    if not isinstance(meta, dict) or not isinstance(meta.get("spec"), dict):
+        why = f"not JSON: {meta}" if isinstance(meta, Exception) else "no tune's record in it"
+        raise ConfigError(
+            f"{marker}: not a tune's record ({why}); --resume needs the tune.json that tune "
+            "wrote (tune into a new --out folder to start again)"
+        )
+    return meta
 
 
 def _write_trials(study, path: Path) -> None:

@@ -1,0 +1,231 @@
+"""``tune``: one tune at a time in a folder, files it cannot read, a full disk, the bounds.
+
+Most tests fly nothing: :func:`quadwind.runs.tune.simulate_batch` is replaced by a stand-in
+that scores each run from its gains and records which runs were asked for.  The lock test
+runs a real tune in a child process, and the full-disk test one whose files may not grow
+past 48 KiB (``RLIMIT_FSIZE``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from types import SimpleNamespace
+
+import pytest
+
+from quadwind.cli import main
+from quadwind.runs import tune as tune_mod
+
+optuna = pytest.importorskip("optuna")
+pytest.importorskip("matplotlib")
+
+ARGS = ["tune", "hover", "--controller", "pd-ff", "--seeds", "2", "--heldout", "3"]
+ARGS += ["--no-progress", "--set", "simulation.duration=0.05"]
+
+
+@pytest.fixture
+def objective(tmp_path):
+    # hover's 0.05-s flights: a metric without the 20-s window
+    f = tmp_path / "objective.toml"
+    f.write_text('[objective]\nmetric = "final_pos_err"\n')
+    return str(f)
+
+
+@pytest.fixture
+def flights(monkeypatch):
+    """The runs each batch of the tune asked for, as ``(start, n)``; nothing is flown."""
+    asked = []
+
+    def fake(cfg, n, seed=None, *, start=0, threads=0, **kw):
+        asked.append((start, n))
+        kp = cfg.models["pd-ff"].Kp[0]
+        m = {
+            "run": list(range(start, start + n)),
+            "status": ["ok"] * n,
+            "diverged_at": [float("nan")] * n,
+            "reason": [""] * n,
+            "final_pos_err": [abs(kp - 1.0) + 0.01 * r for r in range(n)],
+            "power_ratio": [1.0] * n,
+            "rms_pos_after20": [float("nan")] * n,
+        }
+        return SimpleNamespace(metrics=m)
+
+    monkeypatch.setattr(tune_mod, "simulate_batch", fake)
+    return asked
+
+
+def _tune(out, objective, *extra):
+    return main([*ARGS, "--objective", objective, "--out", str(out), *extra])
+
+
+def _one_line(capsys, *words, code=2):
+    err = capsys.readouterr().err
+    assert err.startswith("quadwind: error: ") and err.count("\n") == 1, err
+    for w in words:
+        assert w in err, err
+    return err
+
+
+@pytest.mark.parametrize(
+    "text, why",
+    [
+        (b"\xff\xfe garbage", "not UTF-8 text"),
+        (b'{"spec": {"scenario": "hover", ', "not JSON"),
+        (b'["a list"]', "no tune's record in it"),
+        (b'{"spec": "hover"}', "no tune's record in it"),
+    ],
+    ids=["not-utf8", "cut-off", "a-list", "no-spec"],
+)
+def test_a_corrupt_tune_json_is_one_line_naming_it(tmp_path, objective, flights, capsys, text, why):
+    out = tmp_path / "t"
+    assert _tune(out, objective, "--trials", "2") == 0
+    capsys.readouterr()
+    (out / "tune.json").write_bytes(text)
+    assert _tune(out, objective, "--trials", "3", "--resume") == 2
+    _one_line(capsys, f"{out / 'tune.json'}: ", why)
+    assert (out / "tune.json").read_bytes() == text  # untouched
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "no-study"])
+def test_a_corrupt_optuna_db_is_one_line_naming_it(tmp_path, objective, flights, capsys, damage):
+    out = tmp_path / "t"
+    assert _tune(out, objective, "--trials", "2") == 0
+    capsys.readouterr()
+    db = out / "optuna.db"
+    if damage == "garbage":
+        db.write_bytes(b"this is not a database\n" * 100)
+    elif damage == "truncated":
+        data = db.read_bytes()
+        db.write_bytes(data[: len(data) // 3])
+    else:
+        import sqlite3
+
+        db.unlink()
+        sqlite3.connect(db).close()  # an empty SQLite file: a database, but no study
+        db.write_bytes(b"")
+    before = (out / "tune.json").read_bytes()
+    n = len(flights)
+    assert _tune(out, objective, "--trials", "3", "--resume") == 2
+    _one_line(capsys, f"{db}: not a readable tuning study")
+    assert (out / "tune.json").read_bytes() == before and len(flights) == n
+
+
+CHILD = """
+import resource, sys
+from types import SimpleNamespace
+from quadwind.cli import main
+from quadwind.runs import tune
+
+def fake(cfg, n, seed=None, *, start=0, threads=0, **kw):
+    kp = cfg.models["pd-ff"].Kp[0]
+    m = {"run": list(range(start, start + n)), "status": ["ok"] * n,
+         "diverged_at": [float("nan")] * n, "reason": [""] * n,
+         "final_pos_err": [abs(kp - 1.0)] * n, "power_ratio": [1.0] * n,
+         "rms_pos_after20": [float("nan")] * n}
+    return SimpleNamespace(metrics=m)
+
+tune.simulate_batch = fake  # nothing is flown: no kernel to compile or cache
+limit = int(sys.argv[1])
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def _full_disk(tmp_path, limit, args):
+    """``quadwind args`` in a child whose files may not grow past ``limit`` bytes.
+
+    A file reaching the limit fails with EFBIG ("File too large"), as one on a full disk
+    does with ENOSPC (Python ignores SIGXFSZ).
+    """
+    script = tmp_path / "child.py"
+    script.write_text(CHILD)
+    p = subprocess.run(
+        [sys.executable, str(script), str(limit), *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    return p.returncode, p.stderr.strip()
+
+
+def test_a_full_disk_while_the_database_is_made_leaves_no_half_made_database(
+    tmp_path, objective, flights, capsys
+):
+    # an empty study's database is ~112 KiB: cut off at 48 KiB it was an OperationalError
+    # with its SQL, and the half-made optuna.db stayed for a resume
+    out = tmp_path / "t"
+    code, err = _full_disk(
+        tmp_path, 48 << 10, [*ARGS, "--trials", "2", "--objective", objective, "--out", str(out)]
+    )
+    assert code == 1, err
+    assert err.count("\n") == 0 and f"{out / 'optuna.db'}: cannot write the tuning study" in err
+    assert "SELECT" not in err and "INSERT" not in err and "CREATE" not in err, err
+    assert sorted(f.name for f in out.iterdir()) == ["tune.json"]
+    # the resume starts the study afresh: nothing half-made is trusted
+    assert _tune(out, objective, "--trials", "2", "--resume") == 0, capsys.readouterr().err
+    meta = json.loads((out / "tune.json").read_text())
+    assert meta["status"] == "done" and meta["n_trials"] == 2
+
+
+def test_a_full_disk_during_the_trials_is_one_line_and_the_finished_trials_resume(
+    tmp_path, objective, flights, capsys
+):
+    # "internal error: StorageInternalError: An exception is raised during the commit. This
+    # typically happens due to invalid data in the commit, e.g. exceeding max length."
+    out = tmp_path / "t"
+    args = [*ARGS, "--trials", "400", "--objective", objective, "--out", str(out)]
+    code, err = _full_disk(tmp_path, 150 << 10, args)
+    assert code == 1, err
+    assert err.count("\n") == 0 and f"{out / 'optuna.db'}: cannot write the tuning study" in err
+    assert "full" in err or "too large" in err.lower() or "I/O" in err, err
+    study = optuna.load_study(study_name=tune_mod.STUDY, storage=f"sqlite:///{out / 'optuna.db'}")
+    done = [t for t in study.trials if t.state.name == "COMPLETE"]
+    assert 0 < len(done) < 400
+    assert _tune(out, objective, "--trials", str(len(done) + 2), "--resume") == 0
+    capsys.readouterr()
+    assert json.loads((out / "tune.json").read_text())["n_trials"] == len(done) + 2
+
+
+def test_a_second_tune_in_a_folder_where_one_runs_is_refused(tmp_path, objective):
+    # the second tune --resume marked the first's running trial failed, and the first
+    # died with UpdateFinishedTrialError at its next tell
+    out = tmp_path / "t"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-m", "quadwind", *ARGS, "--objective", objective, "--out", str(out)]
+    first = subprocess.Popen(
+        [*cmd, "--trials", "100000"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "tune.json").is_file():
+            assert first.poll() is None, first.stderr.read()
+            assert time.monotonic() < deadline, "the first tune did not start in 120 s"
+            time.sleep(0.1)
+        for extra in (["--resume"], []):
+            try:
+                second = subprocess.run(
+                    [*cmd, "--trials", "100000", *extra],
+                    capture_output=True,
+                    text=True,
+                    env=env,
+                    timeout=60,
+                    check=False,
+                )
+            except subprocess.TimeoutExpired:
+                pytest.fail(f"a second tune {extra} ran beside the first")
+            err = second.stderr.strip()
+            assert second.returncode == 2 and err.count("\n") == 0, err
+            assert "another quadwind tune is running in it" in err or not extra, err
+            assert first.poll() is None, first.stderr.read()  # the first runs on
+    finally:
+        first.kill()
+        first.wait()
