@@ -229,3 +229,50 @@ def test_a_second_tune_in_a_folder_where_one_runs_is_refused(tmp_path, objective
     finally:
         first.kill()
         first.wait()
+
+
+@pytest.mark.parametrize(
+    "bounds, words",
+    [
+        ([0, 5.0, "log"], "a log-scale bound must be > 0"),
+        ([-1.0, 5.0, "log"], "a log-scale bound must be > 0"),
+        ([5.0, 5.0, "log"], "low must be below high"),
+        ([6.0, 5.0, "linear"], "low must be below high"),
+        ([True, 5.0, "log"], "numbers"),
+        ([1.0, "1e400", "log"], "numbers"),
+        ([0.1, 1e300, "log"], "pd-ff.Kp = [1e+300"),
+    ],
+    ids=["log-zero", "log-negative", "equal", "inverted", "bool", "string", "out-of-range"],
+)
+def test_bad_bounds_are_refused_before_anything_is_written(
+    tmp_path, capsys, flights, bounds, words
+):
+    f = tmp_path / "objective.toml"
+    f.write_text(
+        f'[objective]\nmetric = "final_pos_err"\n[tune.space]\nKp = {json.dumps(bounds)}\n'
+    )
+    out = tmp_path / "t"
+    assert _tune(out, str(f)) == 2
+    _one_line(capsys, "tune.space.Kp", words)
+    assert not out.exists() and flights == []
+
+
+def test_a_huge_integer_bound_is_refused_in_one_line(tmp_path, capsys, flights):
+    f = tmp_path / "objective.toml"
+    f.write_text(
+        f'[objective]\nmetric = "final_pos_err"\n[tune.space]\nKp = [1, {10**400}, "log"]\n'
+    )
+    out = tmp_path / "t"
+    assert _tune(out, str(f)) == 2
+    _one_line(capsys, "tune.space.Kp", "numbers")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("value", ["5.0", '"1, 5, log"', "{low = 1}"])
+def test_bounds_that_are_not_a_list_are_refused_in_one_line(tmp_path, capsys, flights, value):
+    f = tmp_path / "objective.toml"
+    f.write_text(f"[tune.space]\nKp = {value}\n")
+    out = tmp_path / "t"
+    assert _tune(out, str(f)) == 2
+    _one_line(capsys, "tune.space.Kp", "allowed: [low, high, 'log' | 'linear']")
+    assert not out.exists()

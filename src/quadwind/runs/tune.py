@@ -4,8 +4,11 @@ What is searched
     The gains the controller model declares in its ``tune`` bounds (``gain -> (low, high,
     "log" | "linear")``, a key is a field of the controller's own section; a per-axis gain
     takes one value for all three axes).  ``[tune.space]`` in an objective file narrows
-    or replaces them.  Nothing else changes: the plant, the wind and the controller's model
-    of the vehicle are those of the scenario (:func:`check_only_gains` enforces it).
+    or replaces them.  Every bound is checked before anything is written: two finite
+    numbers with ``0 < low < high`` (a log-scale bound of 0 crashed inside Optuna), each a
+    value the gain itself accepts (``max_tilt_deg`` up to 180, a gain's magnitude up to
+    1e12).  Nothing else changes: the plant, the wind and the controller's model of the
+    vehicle are those of the scenario (:func:`check_only_gains` enforces it).
 
 The objective (lower is better), per flight, averaged over the training seeds
     ``metric + effort_weight * effort_metric`` (default ``rms_pos_after20 + 0.1 *
@@ -164,7 +167,14 @@ def read_objective(path) -> tuple[Objective, dict]:
             f"objective.{sorted(bad)[0]}: unknown key; allowed: "
             f"{', '.join(Objective.__dataclass_fields__)}"
         )
-    space = {k: tuple(v) for k, v in data.get("tune", {}).get("space", {}).items()}
+    space = data.get("tune", {}).get("space", {})
+    for k, v in space.items():
+        if not isinstance(v, list):  # tuple(5) was a TypeError, tuple("ab") two bounds
+            raise ConfigError(
+                f"tune.space.{k} = {v!r}: allowed: [low, high, 'log' | 'linear'] with low and "
+                "high finite numbers"
+            )
+    space = {k: tuple(v) for k, v in space.items()}
     return Objective(**obj), space
 
 
@@ -183,19 +193,41 @@ def search_space(cfg: Config, override: dict) -> dict:
             f"controller {spec.name!r} declares no gains to tune (its model's 'tune' bounds); "
             "give them in [tune.space] of --objective"
         )
+    out = {}
     for k, v in space.items():
-        ok = (
-            len(v) == 3
-            and all(isinstance(x, int | float) for x in v[:2])
-            and 0 < v[0] < v[1] < math.inf
-            and v[2] in ("log", "linear")
+        out[f"{spec.table}.{k}"] = _bounds(cfg, spec.table, k, v)
+    return out
+
+
+def _bounds(cfg: Config, table: str, key: str, v) -> tuple[float, float, str]:
+    """``(low, high, scale)`` of gain ``key``, each a value the gain accepts; else one line.
+
+    Checked before anything is written: a log-scale bound of 0 crashed inside Optuna, and a
+    bound the gain refuses in the trial's config, after optuna.db and tune.json were written.
+    """
+    shown = f"tune.space.{key} = {list(v)!r}"
+    nums = len(v) == 3 and all(
+        isinstance(x, int | float) and not isinstance(x, bool) for x in v[:2]
+    )
+    try:
+        lo, hi = (float(v[0]), float(v[1])) if nums else (math.nan, math.nan)
+    except OverflowError:  # an integer of 400 digits
+        lo = hi = math.nan
+    if not (math.isfinite(lo) and math.isfinite(hi) and v[2] in ("log", "linear")):
+        raise ConfigError(
+            f"{shown}: allowed: [low, high, 'log' | 'linear'] with low and high finite numbers"
         )
-        if not ok:
-            raise ConfigError(
-                f"tune.space.{k} = {list(v)!r}: allowed: [low, high, 'log' | 'linear'] with "
-                "0 < low < high"
-            )
-    return {f"{spec.table}.{k}": (float(v[0]), float(v[1]), v[2]) for k, v in space.items()}
+    if not lo < hi:
+        raise ConfigError(f"{shown}: low must be below high")
+    if lo <= 0:
+        why = "a log-scale bound must be > 0" if v[2] == "log" else "low must be > 0"
+        raise ConfigError(f"{shown}: {why}; allowed: 0 < low < high")
+    for x in (lo, hi):
+        try:
+            with_values(cfg, {f"{table}.{key}": x})
+        except ConfigError as exc:  # the gain's own range: the trial's config refused it
+            raise ConfigError(f"{shown}: {exc}") from None
+    return lo, hi, v[2]
 
 
 def check_duration(cfg: Config, objective: Objective) -> None:
