@@ -70,6 +70,17 @@ def _one_line(capsys, *words, code=2):
     return err
 
 
+def test_held_out_runs_are_disjoint_from_the_training_runs(tmp_path, objective, flights, capsys):
+    # the held-out check flying runs 0.. (the training runs) would praise gains for the
+    # seeds they were fitted to; nothing held that
+    assert _tune(tmp_path / "t", objective, "--trials", "3") == 0, capsys.readouterr().err
+    training = {r for start, n in flights[:3] for r in range(start, start + n)}
+    heldout = {r for start, n in flights[3:] for r in range(start, start + n)}
+    assert training == {0, 1} and len(flights) == 5  # 3 trials, then best and default
+    assert len(heldout) == 3 and not training & heldout, (training, heldout)
+    assert all(n == 3 for _, n in flights[3:])
+
+
 @pytest.mark.parametrize(
     "text, why",
     [
