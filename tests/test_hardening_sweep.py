@@ -170,3 +170,20 @@ def test_sweep_help_says_what_a_study_may_name():
     )
     assert "study names in [plugins]" in " ".join(p.stdout.split())
     assert "plugins" in TOP_TABLES
+
+
+def test_a_grid_point_whose_replay_is_no_file_is_refused_before_the_sweep(tmp_path, capsys):
+    # each chunk failed in a worker with its traceback on stderr, exit 1
+    from quadwind.cli import main
+
+    study = tmp_path / "replay.toml"
+    study.write_text(
+        STUDY.replace('"wind.speed" = [0.0]', '"wind.replay" = ["/dev/zero"]').replace(
+            "[study.set]\n", '[study.set]\n"wind.enabled" = true\n'
+        )
+    )
+    out = tmp_path / "out"
+    assert main(["sweep", str(study), "--workers", "1", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "grid point {'wind.replay': '/dev/zero'}" in err, err
+    assert "is not a regular file" in err and not out.exists()

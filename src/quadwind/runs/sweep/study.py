@@ -441,7 +441,9 @@ def load_study(source: str, quick: bool = False, allow_plugins: bool = False) ->
         )
         try:
             cfg = config_mod.load(base, list(psets) + disp_sets, allow_plugins=allow_plugins)
-            if events:  # a fault's rotor must exist on this point's vehicle (another axis)
+            # a fault's rotor must exist on this point's vehicle (another axis); a measured
+            # wind file must be one (it failed in a worker, each chunk with a traceback)
+            if events or cfg.wind.replay:
                 check_flyable(cfg)
         except ConfigError as exc:
             raise ConfigError(f"{source}: grid point {values}: {exc}") from None
