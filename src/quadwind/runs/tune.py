@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import fcntl
 import json
 import math
 import os
@@ -538,14 +537,18 @@ def _tune(base: Config, spec: TuneSpec, out: Path, resume: bool, progress, comma
 def _locked(out: Path, made: bool):
     """Hold an exclusive ``flock`` on folder ``out``; refuse if another tune holds it.
 
-    On the folder itself, not a file in it: nothing is left behind, and ``tune.json`` is
-    replaced (a new inode) at every write.  ``made``: the folder is this call's, removed if
-    refused.
+    On the folder itself, as :func:`quadwind.outdir.claim` does, not a file in it: nothing
+    is left behind, and ``tune.json`` is replaced (a new inode) at every write.  ``made``:
+    the folder is this call's, removed if refused.
     """
     fd = os.open(out, os.O_RDONLY)
     try:
         try:
+            import fcntl
+
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # pragma: no cover - not on POSIX: as outdir.claim, no lock
+            pass
         except BlockingIOError:
             if made:
                 with contextlib.suppress(OSError):
