@@ -5,8 +5,8 @@ What is searched
     "log" | "linear")``, a key is a field of the controller's own section; a per-axis gain
     takes one value for all three axes).  ``[tune.space]`` in an objective file narrows
     or replaces them.  Every bound is checked before anything is written: two finite
-    numbers with ``0 < low < high`` (a log-scale bound of 0 crashed inside Optuna), each a
-    value the gain itself accepts (``max_tilt_deg`` up to 180, a gain's magnitude up to
+    numbers with ``0 < low < high`` (Optuna's log scale needs ``low > 0``), each a value
+    the gain itself accepts (``max_tilt_deg`` up to 180, a gain's magnitude up to
     1e12).  Nothing else changes: the plant, the wind and the controller's model of the
     vehicle are those of the scenario (:func:`check_only_gains` enforces it).
 
@@ -201,8 +201,8 @@ def search_space(cfg: Config, override: dict) -> dict:
 def _bounds(cfg: Config, table: str, key: str, v) -> tuple[float, float, str]:
     """``(low, high, scale)`` of gain ``key``, each a value the gain accepts; else one line.
 
-    Checked before anything is written: a log-scale bound of 0 crashed inside Optuna, and a
-    bound the gain refuses in the trial's config, after optuna.db and tune.json were written.
+    Checked before anything is written: a bound the gain refuses failed in the trial's
+    config, after optuna.db and tune.json were written.
     """
     shown = f"tune.space.{key} = {list(v)!r}"
     nums = len(v) == 3 and all(
@@ -478,9 +478,8 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
         )
     search_space(base, spec.space)  # refuse a bad space before anything is written
     check_duration(base, spec.objective)
-    made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    with _locked(out, made):
+    with _locked(out):
         return _tune(base, spec, out, resume, progress, command)
 
 
@@ -534,12 +533,12 @@ def _tune(base: Config, spec: TuneSpec, out: Path, resume: bool, progress, comma
 
 
 @contextlib.contextmanager
-def _locked(out: Path, made: bool):
+def _locked(out: Path):
     """Hold an exclusive ``flock`` on folder ``out``; refuse if another tune holds it.
 
     On the folder itself, as :func:`quadwind.outdir.claim` does, not a file in it: nothing
-    is left behind, and ``tune.json`` is replaced (a new inode) at every write.  ``made``:
-    the folder is this call's, removed if refused.
+    is left behind, and ``tune.json`` is replaced (a new inode) at every write.  A folder
+    made for this call and held by another tune is that tune's, and stays.
     """
     fd = os.open(out, os.O_RDONLY)
     try:
@@ -550,9 +549,6 @@ def _locked(out: Path, made: bool):
         except ImportError:  # pragma: no cover - not on POSIX: as outdir.claim, no lock
             pass
         except BlockingIOError:
-            if made:
-                with contextlib.suppress(OSError):
-                    out.rmdir()
             raise ConfigError(
                 f"--out {out}: another quadwind tune is running in it (one at a time in a "
                 "folder); wait for it to end, or stop it, then --resume"
