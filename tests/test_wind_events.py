@@ -362,7 +362,8 @@ def test_a_replay_file_too_large_for_memory_is_refused_before_it_is_read(tmp_pat
     assert main([*args, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "big." in err and "reading it needs about" in err, err
-    samples = f"up to {f.stat().st_size // 8:,}" if fmt == "csv" else "up to 20,000"
+    # the CSV: its bytes after the 8-byte header, 8 bytes a shortest row of 4 columns
+    samples = f"up to {(f.stat().st_size - 8) // 8:,}" if fmt == "csv" else "up to 20,000"
     assert f"{samples} samples x 4 columns" in err and "--max-memory" in err, err
     assert not out.exists()
 
