@@ -4,8 +4,11 @@ What is searched
     The gains the controller model declares in its ``tune`` bounds (``gain -> (low, high,
     "log" | "linear")``, a key is a field of the controller's own section; a per-axis gain
     takes one value for all three axes).  ``[tune.space]`` in an objective file narrows
-    or replaces them.  Nothing else changes: the plant, the wind and the controller's model
-    of the vehicle are those of the scenario (:func:`check_only_gains` enforces it).
+    or replaces them.  Every bound is checked before anything is written: two finite
+    numbers with ``0 < low < high`` (Optuna's log scale needs ``low > 0``), each a value
+    the gain itself accepts (``max_tilt_deg`` up to 180, a gain's magnitude up to
+    1e12).  Nothing else changes: the plant, the wind and the controller's model of the
+    vehicle are those of the scenario (:func:`check_only_gains` enforces it).
 
 The objective (lower is better), per flight, averaged over the training seeds
     ``metric + effort_weight * effort_metric`` (default ``rms_pos_after20 + 0.1 *
@@ -27,12 +30,23 @@ Resuming
     state is not stored: a resumed study's sampler is seeded by ``--seed`` and the number
     of trials so far, so it proposes other points than an uninterrupted one would, and not
     the first session's again (each finished trial's score is exact either way).
+    One tune at a time works in a folder (an ``flock`` on the folder, released when the
+    process ends): a second one, resumed or new, is refused; it marked the first's running
+    trial failed, and the first died at its next ``tell``.  A ``tune.json`` or ``optuna.db``
+    that cannot be read as this tune's is refused in one line naming it.  ``optuna.db`` is
+    made under another name and renamed once its study exists, so a database cut off while
+    it was made (a full disk, a kill) is never taken for a study; a write that fails later
+    (a full disk) is one line naming the file, and the finished trials stay (SQLite's
+    transactions).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +64,7 @@ HELDOUT_START = 1_000_000  # the held-out runs follow every training run (at mos
 #: Most trials of one study: the TPE sampler's cost per trial grows with the trials before it.
 MAX_TRIALS = 100_000
 STUDY = "quadwind-tune"
+DB = "optuna.db"
 SAMPLERS = ("tpe", "random")
 
 
@@ -151,7 +166,14 @@ def read_objective(path) -> tuple[Objective, dict]:
             f"objective.{sorted(bad)[0]}: unknown key; allowed: "
             f"{', '.join(Objective.__dataclass_fields__)}"
         )
-    space = {k: tuple(v) for k, v in data.get("tune", {}).get("space", {}).items()}
+    space = data.get("tune", {}).get("space", {})
+    for k, v in space.items():
+        if not isinstance(v, list):  # tuple(5) was a TypeError, tuple("ab") two bounds
+            raise ConfigError(
+                f"tune.space.{k} = {v!r}: allowed: [low, high, 'log' | 'linear'] with low and "
+                "high finite numbers"
+            )
+    space = {k: tuple(v) for k, v in space.items()}
     return Objective(**obj), space
 
 
@@ -170,19 +192,41 @@ def search_space(cfg: Config, override: dict) -> dict:
             f"controller {spec.name!r} declares no gains to tune (its model's 'tune' bounds); "
             "give them in [tune.space] of --objective"
         )
+    out = {}
     for k, v in space.items():
-        ok = (
-            len(v) == 3
-            and all(isinstance(x, int | float) for x in v[:2])
-            and 0 < v[0] < v[1] < math.inf
-            and v[2] in ("log", "linear")
+        out[f"{spec.table}.{k}"] = _bounds(cfg, spec.table, k, v)
+    return out
+
+
+def _bounds(cfg: Config, table: str, key: str, v) -> tuple[float, float, str]:
+    """``(low, high, scale)`` of gain ``key``, each a value the gain accepts; else one line.
+
+    Checked before anything is written: a bound the gain refuses failed in the trial's
+    config, after optuna.db and tune.json were written.
+    """
+    shown = f"tune.space.{key} = {list(v)!r}"
+    nums = len(v) == 3 and all(
+        isinstance(x, int | float) and not isinstance(x, bool) for x in v[:2]
+    )
+    try:
+        lo, hi = (float(v[0]), float(v[1])) if nums else (math.nan, math.nan)
+    except OverflowError:  # an integer of 400 digits
+        lo = hi = math.nan
+    if not (math.isfinite(lo) and math.isfinite(hi) and v[2] in ("log", "linear")):
+        raise ConfigError(
+            f"{shown}: allowed: [low, high, 'log' | 'linear'] with low and high finite numbers"
         )
-        if not ok:
-            raise ConfigError(
-                f"tune.space.{k} = {list(v)!r}: allowed: [low, high, 'log' | 'linear'] with "
-                "0 < low < high"
-            )
-    return {f"{spec.table}.{k}": (float(v[0]), float(v[1]), v[2]) for k, v in space.items()}
+    if not lo < hi:
+        raise ConfigError(f"{shown}: low must be below high")
+    if lo <= 0:
+        why = "a log-scale bound must be > 0" if v[2] == "log" else "low must be > 0"
+        raise ConfigError(f"{shown}: {why}; allowed: 0 < low < high")
+    for x in (lo, hi):
+        try:
+            with_values(cfg, {f"{table}.{key}": x})
+        except ConfigError as exc:  # the gain's own range: the trial's config refused it
+            raise ConfigError(f"{shown}: {exc}") from None
+    return lo, hi, v[2]
 
 
 def check_duration(cfg: Config, objective: Objective) -> None:
@@ -239,7 +283,56 @@ def evaluate(cfg: Config, spec: TuneSpec, start: int, n: int, threads: int = 0):
 
 def _storage(out: Path):
     optuna = require("optuna", "tune")
-    return optuna.storages.RDBStorage(f"sqlite:///{out / 'optuna.db'}")
+    return optuna.storages.RDBStorage(f"sqlite:///{out / DB}")
+
+
+def _first_line(exc: BaseException) -> str:
+    # sqlalchemy's messages carry the SQL and a link after the first line
+    orig = getattr(exc, "orig", None) or exc
+    text = str(orig).strip()
+    return text.splitlines()[0] if text else type(orig).__name__
+
+
+def _create_storage(out: Path) -> None:
+    """Make ``out/optuna.db`` with its (empty) study, under another name first.
+
+    A database cut off while it was made (a full disk: an ``OperationalError`` with its SQL)
+    was left as optuna.db, for a resume to trust.
+    """
+    optuna = require("optuna", "tune")
+    part = out / (DB + ".part")
+    for f in (part, out / (DB + ".part-journal")):  # a kill's leftovers: quadwind's names
+        f.unlink(missing_ok=True)
+    try:
+        storage = optuna.storages.RDBStorage(f"sqlite:///{part}")
+        optuna.create_study(study_name=STUDY, storage=storage)
+        storage.engine.dispose()
+    except Exception as exc:  # noqa: BLE001 (sqlalchemy's, optuna's: the file is why)
+        for f in (part, out / (DB + ".part-journal")):
+            f.unlink(missing_ok=True)
+        raise _write_error(out / DB, exc) from None
+    os.replace(part, out / DB)
+
+
+def _write_error(db: Path, exc: BaseException) -> OSError:
+    why = _first_line(exc)
+    code = errno.ENOSPC if "full" in why else errno.EIO
+    return OSError(code, f"cannot write the tuning study ({why})", str(db))
+
+
+def _open_study(out: Path, sampler):
+    """The study of ``out/optuna.db`` (made first if there is none); a bad file is one line."""
+    optuna = require("optuna", "tune")
+    db = out / DB
+    if not db.exists():
+        _create_storage(out)
+    try:
+        return optuna.load_study(study_name=STUDY, storage=_storage(out), sampler=sampler)
+    except Exception as exc:  # noqa: BLE001 (a file that is no study: its reason is said)
+        raise ConfigError(
+            f"{db}: not a readable tuning study ({_first_line(exc)}); tune into a new --out "
+            "folder, or delete the folder's optuna.db and tune.json to start again"
+        ) from None
 
 
 def _recover(study, optuna) -> int:
@@ -263,9 +356,7 @@ def run_study(base: Config, spec: TuneSpec, out: Path, progress=None, threads: i
             return optuna.samplers.TPESampler(seed=seed, n_startup_trials=min(10, spec.trials))
         return optuna.samplers.RandomSampler(seed=seed)
 
-    study = optuna.create_study(
-        study_name=STUDY, storage=_storage(out), sampler=sampler(spec.seed), load_if_exists=True
-    )
+    study = _open_study(out, sampler(spec.seed))
     if study.trials:
         # resumed: a sampler seeded as the first session's proposed that session's points
         # again (trial 3 flew trial 1's gains to the last digit); one seeded by the seed and
@@ -375,15 +466,30 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
     the same :class:`TuneSpec`.
     """
     from .. import outdir
-    from ..output import write_text_atomic
 
     # a file, '', a read-only place, the working directory: refused as for every --out
     out = outdir.check_target(out)
     marker = out / "tune.json"
+    if resume and not marker.is_file():
+        raise ConfigError(f"--resume: {out} holds no tuning study (no tune.json); start one")
+    if not resume and out.is_dir() and any(out.iterdir()):
+        raise ConfigError(
+            f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
+        )
+    search_space(base, spec.space)  # refuse a bad space before anything is written
+    check_duration(base, spec.objective)
+    out.mkdir(parents=True, exist_ok=True)
+    with _locked(out):
+        return _tune(base, spec, out, resume, progress, command)
+
+
+def _tune(base: Config, spec: TuneSpec, out: Path, resume: bool, progress, command: str):
+    from ..output import write_text_atomic
+
+    marker = out / "tune.json"
     if resume:
-        if not marker.is_file():
-            raise ConfigError(f"--resume: {out} holds no tuning study (no tune.json); start one")
-        old = json.loads(marker.read_text()).get("spec") or {}
+        meta = _read_marker(marker)
+        old = meta["spec"]
         new = spec.to_json()
         # more (or fewer) trials is what resuming is for; anything else is another study
         diff = sorted(k for k in new if k != "trials" and old.get(k) != new[k])
@@ -395,21 +501,25 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
 
             was = "; ".join(f"{k} {short(old.get(k))}, now {short(new[k])}" for k in diff)
             raise ConfigError(f"--resume: {out} was tuned with other settings ({was})")
-    elif out.is_dir() and any(out.iterdir()):
-        raise ConfigError(
-            f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
-        )
-    search_space(base, spec.space)  # refuse a bad space before anything is written
-    check_duration(base, spec.objective)
-    out.mkdir(parents=True, exist_ok=True)
-    if resume:
-        meta = json.loads(marker.read_text())
+        if (out / DB).exists():
+            _open_study(out, None)  # a corrupt database: refused before tune.json changes
         meta.update(spec=spec.to_json(), status="running")
         write_text_atomic(marker, json.dumps(meta, indent=1, default=float) + "\n")
     else:
+        if any(out.iterdir()):  # a tune that started here since the check above
+            raise ConfigError(
+                f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
+            )
         write_text_atomic(marker, json.dumps({"spec": spec.to_json(), "status": "running"}) + "\n")
     t0 = time.perf_counter()
-    study = run_study(base, spec, out, progress, threads=0)
+    optuna = require("optuna", "tune")
+    sqlalchemy = require("sqlalchemy", "tune")
+    try:
+        study = run_study(base, spec, out, progress, threads=0)
+    except (sqlalchemy.exc.OperationalError, optuna.exceptions.StorageInternalError) as exc:
+        # a full disk: an OperationalError with its SQL, or optuna's wrapper of one at a
+        # commit ("... e.g. exceeding max length"); the trials finished so far are kept
+        raise _write_error(out / DB, exc.__cause__ or exc) from None
     summary = summarize(base, spec, study)
     best = best_config(base, study)
     check_only_gains(base, best, base.selected("controller").table)
@@ -420,6 +530,48 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
     meta = {"spec": spec.to_json(), "status": "done", **summary}
     write_text_atomic(marker, json.dumps(meta, indent=1, default=float) + "\n")
     return summary
+
+
+@contextlib.contextmanager
+def _locked(out: Path):
+    """Hold an exclusive ``flock`` on folder ``out``; refuse if another tune holds it.
+
+    On the folder itself, as :func:`quadwind.outdir.claim` does, not a file in it: nothing
+    is left behind, and ``tune.json`` is replaced (a new inode) at every write.  A folder
+    made for this call and held by another tune is that tune's, and stays.
+    """
+    fd = os.open(out, os.O_RDONLY)
+    try:
+        try:
+            import fcntl
+
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # pragma: no cover - not on POSIX: as outdir.claim, no lock
+            pass
+        except BlockingIOError:
+            raise ConfigError(
+                f"--out {out}: another quadwind tune is running in it (one at a time in a "
+                "folder); wait for it to end, or stop it, then --resume"
+            ) from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _read_marker(marker: Path) -> dict:
+    """``tune.json`` of a tune to resume; one that is not this tune's is one line naming it."""
+    text = read_text(marker)  # not UTF-8: one line
+    try:
+        meta = json.loads(text)
+    except ValueError as exc:
+        meta = exc
+    if not isinstance(meta, dict) or not isinstance(meta.get("spec"), dict):
+        why = f"not JSON: {meta}" if isinstance(meta, Exception) else "no tune's record in it"
+        raise ConfigError(
+            f"{marker}: not a tune's record ({why}); --resume needs the tune.json that tune "
+            "wrote (tune into a new --out folder to start again)"
+        )
+    return meta
 
 
 def _write_trials(study, path: Path) -> None:
