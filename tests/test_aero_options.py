@@ -125,18 +125,15 @@ def test_translational_lift_per_hub_matches_rotorpys_form_on_a_turning_body():
 
 
 def test_translational_lift_enters_the_logged_disturbance():
-    base = ["vehicle.preset=hummingbird", "simulation.duration=0.05", "wind.enabled=true"]
-    base += ["aero.scale=1"]
-    base += ["wind.speed=5", "wind.alpha=0", "turbulence.enabled=false", "controller.kind=se3"]
-    off = quadwind.simulate(quadwind.load("hover", [*base, "aero.translational_lift=0"]))
-    on = quadwind.simulate(quadwind.load("hover", base))
-    # at t = 0 the level body rests in a uniform 5 m/s wind: every hub meets 5 m/s in its
-    # plane, and D (Eq. 27, every aerodynamic effect) grows by the four rotors' lift over m
-    lift = 4 * K_H * 5.0**2 / M
-    assert on["D_z"][0] - off["D_z"][0] == pytest.approx(lift, rel=1e-9)
-    assert on["D_x"][0] == off["D_x"][0]
-    # the body's own drag f_a is logged without the rotors' lift
-    assert on["fa_z"][0] == off["fa_z"][0]
+    # the preset flown open loop (the combination of the preset's hover test) in a uniform
+    # 5 m/s wind along E x: at t = 0 the level body rests, every hub meets 5 m/s in its
+    # plane, the wind has no z component in B, so D_z (Eq. 27, every aerodynamic effect) is
+    # the four rotors' lift over the mass alone, and the body's own drag f_a has no z part
+    sets = ["vehicle.preset=hummingbird", "simulation.duration=0.01", "wind.enabled=true"]
+    sets += ["wind.speed=5", "wind.alpha=0", "turbulence.enabled=false", "aero.scale=1"]
+    res = quadwind.simulate(quadwind.load("hover", sets))
+    assert res["D_z"][0] == pytest.approx(4 * K_H * 5.0**2 / M, rel=1e-12)
+    assert res["fa_z"][0] == 0.0 and res["fa_x"][0] > 0.0  # the wind pushes along +x
 
 
 def test_rotor_drag_and_lift_share_the_hub_airspeed():
