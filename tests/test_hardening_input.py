@@ -1,9 +1,9 @@
-"""Issue 13, input and resources: every accepted input runs or is refused up front.
+"""Input and resources: every accepted input runs or is refused up front.
 
-Each test reproduces an item of the issue (the number in its name): a value that crashed
-inside the kernel, a file that is not UTF-8, a plan that exhausted memory before the first
-flight.  Each refusal is exit 2 with one line naming the key, before anything is written.
-The property test drives ``--set`` over every config key with random values of every type.
+Each test reproduces an input that once broke quadwind: a value that crashed inside the
+kernel, a file that is not UTF-8, a plan that exhausted memory before the first flight.
+Each refusal is exit 2 with one line naming the key, before anything is written.  The
+property test drives ``--set`` over every config key with random values of every type.
 """
 
 import dataclasses
@@ -45,7 +45,7 @@ def refuse(args, tmp_path, capsys, *words):
 
 
 # --------------------------------------------------------------------------------------
-# 5: numbers that crashed the kernel or the step count
+# numbers that crashed the kernel or the step count
 
 
 CRASHERS = {
@@ -64,7 +64,7 @@ CRASHERS = {
 
 
 @pytest.mark.parametrize("case", list(CRASHERS))
-def test_5_values_that_crashed_are_refused_naming_the_key(case, tmp_path, capsys):
+def test_values_that_crashed_are_refused_naming_the_key(case, tmp_path, capsys):
     setting, key = CRASHERS[case]
     refuse(["run", "hover", *SHORT, "--set", setting], tmp_path, capsys, key)
 
@@ -73,24 +73,24 @@ def test_5_values_that_crashed_are_refused_naming_the_key(case, tmp_path, capsys
     "grid",
     [["--dt", "5e-324"], ["--duration", "1e308"], ["--duration", "20", "--max-memory", "1M"]],
 )
-def test_5_wind_grids_that_overflowed_are_refused(grid, tmp_path, capsys):
+def test_wind_grids_that_overflowed_are_refused(grid, tmp_path, capsys):
     args = ["wind", "paper-s1", *grid]
     refuse(args, tmp_path, capsys, grid[0])
 
 
-def test_5_a_config_file_that_is_not_utf8(tmp_path, capsys):
+def test_a_config_file_that_is_not_utf8(tmp_path, capsys):
     bad = tmp_path / "latin1.toml"
     bad.write_bytes('[scenario]\ndescription = "Übung"\n'.encode("latin-1"))
     refuse(["run", str(bad)], tmp_path, capsys, "latin1.toml", "UTF-8")
 
 
-def test_5_a_study_file_that_is_not_utf8(tmp_path, capsys):
+def test_a_study_file_that_is_not_utf8(tmp_path, capsys):
     bad = tmp_path / "study.toml"
     bad.write_bytes('[study]\nbase = "hover"\nname = "Übung"\n'.encode("latin-1"))
     refuse(["sweep", str(bad)], tmp_path, capsys, "study.toml", "UTF-8")
 
 
-def test_5_a_byte_order_mark_starts_a_toml_file_as_nothing(tmp_path):
+def test_a_byte_order_mark_starts_a_toml_file_as_nothing(tmp_path):
     # Notepad's UTF-8 starts with one: it was 'not valid TOML: Invalid statement (line 1)'
     from quadwind.runs.sweep import load_study
 
@@ -104,7 +104,7 @@ def test_5_a_byte_order_mark_starts_a_toml_file_as_nothing(tmp_path):
     load_study(str(tmp_path / "s.toml"))
 
 
-def test_5_a_tune_objective_that_is_not_utf8(tmp_path, capsys):
+def test_a_tune_objective_that_is_not_utf8(tmp_path, capsys):
     # Path.read_text() raised UnicodeDecodeError, which is no OSError: a traceback, exit 1
     bad = tmp_path / "objective.toml"
     bad.write_bytes("[objective]\n# Übung\n".encode("latin-1"))
@@ -112,7 +112,7 @@ def test_5_a_tune_objective_that_is_not_utf8(tmp_path, capsys):
     refuse(args, tmp_path, capsys, "objective.toml", "UTF-8")
 
 
-def test_5_ranges_are_checked_for_the_python_api_too():
+def test_ranges_are_checked_for_the_python_api_too():
     with pytest.raises(ConfigError, match="vehicle.g"):
         load("hover", ["vehicle.g=1e-300"])
     cfg = load("hover")
@@ -120,7 +120,7 @@ def test_5_ranges_are_checked_for_the_python_api_too():
         cfg.replace(**{"vehicle.mass": 1e-320})
 
 
-def test_5_a_derived_config_checks_what_it_changes_and_not_what_it_shares(monkeypatch):
+def test_a_derived_config_checks_what_it_changes_and_not_what_it_shares(monkeypatch):
     # a batch run's config shares every section it does not change with the base config,
     # whose ranges were checked: those are not checked again (config.ranges._CHECKED)
     from quadwind.config import ranges
@@ -140,17 +140,17 @@ def test_5_a_derived_config_checks_what_it_changes_and_not_what_it_shares(monkey
 
 
 # --------------------------------------------------------------------------------------
-# 8: the minor ones on the input side
+# the smaller input checks
 
 
-def test_8_builtin_names_cannot_leave_their_folder(tmp_path, capsys):
+def test_builtin_names_cannot_leave_their_folder(tmp_path, capsys):
     assert main(["scenario", "show", "../studies/paper-robustness"]) == 2
     assert "not a built-in name" in capsys.readouterr().err
     refuse(["sweep", "../scenarios/hover"], tmp_path, capsys, "not a built-in name")
     refuse(["run", "../studies/paper-robustness"], tmp_path, capsys, "not a built-in name")
 
 
-def test_8_an_overlong_schedule_names_its_key(tmp_path, capsys):
+def test_an_overlong_schedule_names_its_key(tmp_path, capsys):
     pieces = ", ".join(f"{{until = {i + 1}, value = 1}}" for i in range(10_001))
     refuse(["run", "hover", "--set", f"wind.speed=[{pieces}]"], tmp_path, capsys, "wind.speed")
 
@@ -161,22 +161,22 @@ def _study(tmp_path, text):
     return str(p)
 
 
-def test_8_summary_level_must_be_a_rate(tmp_path, capsys):
+def test_summary_level_must_be_a_rate(tmp_path, capsys):
     s = _study(tmp_path, '[study]\nbase = "hover"\n[summary]\nlevel = 5\n')
     refuse(["sweep", s], tmp_path, capsys, "[summary] level")
 
 
-def test_8_a_quick_duration_below_dt_blames_the_quick_table(tmp_path, capsys):
+def test_a_quick_duration_below_dt_blames_the_quick_table(tmp_path, capsys):
     s = _study(tmp_path, '[study]\nbase = "hover"\n[quick]\nduration = 0.0001\n')
     err = refuse(["sweep", s, "--quick"], tmp_path, capsys, "[quick] duration")
     assert "[study.set]" not in err
 
 
 # --------------------------------------------------------------------------------------
-# 9: the log's memory is estimated before it is allocated
+# the log's memory is estimated before it is allocated
 
 
-def test_9_a_log_larger_than_memory_is_refused_with_the_size_and_the_fix(
+def test_a_log_larger_than_memory_is_refused_with_the_size_and_the_fix(
     tmp_path, capsys, monkeypatch
 ):
     # the issue's machine: 27 GiB of log against less memory (pinned, so that a large
@@ -192,7 +192,7 @@ def test_9_a_log_larger_than_memory_is_refused_with_the_size_and_the_fix(
     assert "50,000,001 rows" in err
 
 
-def test_9_max_memory_limits_the_log(tmp_path, capsys):
+def test_max_memory_limits_the_log(tmp_path, capsys):
     args = ["run", "hover", "--set", "simulation.duration=10", "--max-memory", "1M"]
     refuse(args, tmp_path, capsys, "--max-memory", "simulation.log_every=")
     # thinned as the line says, the same flight fits
@@ -203,7 +203,7 @@ def test_9_max_memory_limits_the_log(tmp_path, capsys):
     refuse(["run", "hover", "--max-memory", "lots"], tmp_path, capsys, "--max-memory")
 
 
-def test_9_simulate_refuses_before_allocating(monkeypatch):
+def test_simulate_refuses_before_allocating(monkeypatch):
     monkeypatch.setattr(memory, "available", lambda: 10_000_000)
     cfg = load_config("hover", ["simulation.duration=100"])  # no sim.check: simulate checks
     with pytest.raises(ConfigError, match="log_every"):
@@ -213,16 +213,16 @@ def test_9_simulate_refuses_before_allocating(monkeypatch):
 
 
 # --------------------------------------------------------------------------------------
-# 10: plans are bounded and refused quickly when too large
+# plans are bounded and refused quickly when too large
 
 
-def test_10_a_huge_batch_is_refused_before_planning(tmp_path, capsys):
+def test_a_huge_batch_is_refused_before_planning(tmp_path, capsys):
     t0 = time.perf_counter()
     refuse(["batch", "hover", *SHORT, "--runs", "10000000"], tmp_path, capsys, "10,000,000")
     assert time.perf_counter() - t0 < 30  # it took 85 s before the first flight
 
 
-def test_10_a_huge_study_is_refused_before_planning(tmp_path, capsys):
+def test_a_huge_study_is_refused_before_planning(tmp_path, capsys):
     s = _study(tmp_path, '[study]\nbase = "hover"\nseeds = 1000000000\n')
     refuse(["sweep", s], tmp_path, capsys, "seeds")
     axes = ["vehicle.mass", "vehicle.kT", "aero.scale", "wind.speed_factor", "turbulence.scale"]
@@ -236,7 +236,7 @@ def test_10_a_huge_study_is_refused_before_planning(tmp_path, capsys):
     assert time.perf_counter() - t0 < 30  # it was still loading after 90 s
 
 
-def test_10_a_batch_draws_its_seeds_lazily_and_matches_run_seeds():
+def test_a_batch_draws_its_seeds_lazily_and_matches_run_seeds():
     from quadwind.runs.batch import run_seeds
 
     cfg = load("hover", ["simulation.duration=0.02"])
@@ -246,10 +246,10 @@ def test_10_a_batch_draws_its_seeds_lazily_and_matches_run_seeds():
 
 
 # --------------------------------------------------------------------------------------
-# 11, 12: the checks a mutation run removed without a test noticing
+# the checks a mutation run removed without a test noticing
 
 
-def test_11_duration_must_be_a_whole_number_of_steps(tmp_path, capsys):
+def test_duration_must_be_a_whole_number_of_steps(tmp_path, capsys):
     refuse(
         ["run", "hover", "--set", "simulation.duration=1.0005", "--set", "simulation.dt=0.001"],
         tmp_path,
@@ -259,7 +259,7 @@ def test_11_duration_must_be_a_whole_number_of_steps(tmp_path, capsys):
     )
 
 
-def test_12_inertia_needs_three_values(tmp_path, capsys):
+def test_inertia_needs_three_values(tmp_path, capsys):
     refuse(["run", "hover", "--set", "vehicle.inertia=[1, 2]"], tmp_path, capsys, "vehicle.inertia")
     with pytest.raises(ConfigError, match="controller.model.inertia"):
         load("hover", ["controller.model.inertia=[1, 2]"])
