@@ -1,5 +1,6 @@
 """The paper's alternative readings: Eq. 77 as printed (``aero.moment_divisor``), the
-reproduce variants of the PD readings, the filtered ``w_d``, the ESDU scale lengths, and the per-reading verdicts.
+reproduce variants of the PD readings, the filtered ``w_d``, the ESDU scale lengths, and the
+per-reading verdicts.
 
 Each option changes what it should and nothing else; the default stays bit-identical
 (compared within one process, option omitted against option at its default, so nothing needs
