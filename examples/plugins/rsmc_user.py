@@ -29,7 +29,7 @@ from quadwind.kernels.attitude import (
 )
 from quadwind.kernels.quat import RTv, cross
 from quadwind.kernels.rotors import allocate_into
-from quadwind.models import Controller, gain, register
+from quadwind.models import Controller, axis_gains, gain, register
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ SWITCH = {"tanh": 0, "sgn": 1}
 def build(ctx, section: Gains) -> Params:
     """The bundle, from the ``[controller]`` options and this model's own section."""
     c = ctx.config.controller
-    g = {k: tuple(float(v) for v in getattr(section, k)) for k in Params._fields[4:]}
+    g = axis_gains(section, Params._fields[4:])
     return Params(THRUST[c.thrust], WD[c.w_d], SWITCH[c.switch], float(c.boundary), **g)
 
 

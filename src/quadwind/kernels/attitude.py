@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 from numba import njit
 
+from ..state import IQ
 from .quat import RTv, cross, qconjmul, qmul, rot
 
 THRUST_NORM = 0  # U1 = |f| (the paper, Eq. 52)
@@ -445,7 +446,7 @@ def attitude_command_opt(u1, x, t, m, g, rd, psi, opt, mem):
     f = limit_force(f, opt.tilt_tan, opt.tilt_cot, opt.fz_min * (m * g))
     qd, Unorm = desired_attitude(f, cpsi, spsi, iq)
     if opt.thrust == THRUST_PROJECTED:
-        R = rot((x[6], x[7], x[8], x[9]))
+        R = rot((x[IQ], x[IQ + 1], x[IQ + 2], x[IQ + 3]))
         U1 = f[0] * R[2] + f[1] * R[5] + f[2] * R[8]  # f . (R e3)
         if U1 < 0.0:
             U1 = 0.0

@@ -208,6 +208,12 @@ def _source_of(module_name: str) -> dict:
     return out
 
 
+def axis_gains(section, keys) -> dict:
+    """``{key: (x, y, z)}`` of the per-axis gains ``keys`` of a model's ``section``, as floats:
+    the form a parameter bundle (a NamedTuple) holds them in."""
+    return {k: tuple(float(v) for v in getattr(section, k)) for k in keys}
+
+
 def _check_function(spec: _Spec, role: str) -> None:
     fn = getattr(spec, role)
     where = f"{spec.family} model {spec.name!r}"

@@ -57,8 +57,9 @@ from ...kernels.attitude import (
 )
 from ...kernels.quat import rot
 from ...kernels.rotors import allocate_into
+from ...kernels.tracking import opening
 from ...schema import ConfigError, param, posfinite
-from .. import Controller, register
+from .. import Controller, axis_gains, register
 from .pd_ff import RATES, PDFFGains, limits
 from .pd_ff import TUNE as PDFF_TUNE
 
@@ -120,7 +121,7 @@ def build(ctx, section) -> INDIParams:
             f"frequency {0.5 / h:g} Hz; must be <= {0.4 / h:g} Hz"
         )
     tan_, cot_, fz = limits(section, ctx.config)
-    g = {k: tuple(float(v) for v in getattr(section, k)) for k in ("Kp", "Kd", "Kpa", "Kda")}
+    g = axis_gains(section, ("Kp", "Kd", "Kpa", "Kda"))
     cf = filter_coefficients(section.filter_hz, section.filter_damping, h)
     return INDIParams(**g, tilt_tan=tan_, tilt_cot=cot_, fz_min=fz, rates=RATES[section.w_d], cf=cf)
 
@@ -172,10 +173,7 @@ def indi_law(p, veh, t, x, Om, acc, rd, psi, mem):
     m = veh.m
     g = veh.g
     J = veh.J
-    re = (x[0] - rd[0][0], x[1] - rd[0][1], x[2] - rd[0][2])  # Eq. (24)
-    ve = (x[3] - rd[1][0], x[4] - rd[1][1], x[5] - rd[1][2])  # Eq. (25)
-    q = (x[6], x[7], x[8], x[9])
-    w = (x[10], x[11], x[12])
+    re, ve, q, w = opening(x, rd)  # Eqs. (24)-(25)
     R = rot(q)
     # measurements: specific force, rotor wrench of the actual speeds (Eqs. 10-13), w'
     s_m = (acc[0][0], acc[0][1], acc[0][2] + g)

@@ -25,6 +25,7 @@ from ...kernels.attitude import (
     sgn0,
 )
 from ...kernels.rotors import allocate_into
+from ...kernels.tracking import opening
 from ...schema import gain
 from .. import Controller, register
 from ._paper import gains, options
@@ -70,10 +71,7 @@ def law(p, veh, t, x, rd, psi, mem):
     """The PD at state ``x`` and time ``t``: a :class:`PDState`."""
     m = veh.m
     J = veh.J
-    re = (x[0] - rd[0][0], x[1] - rd[0][1], x[2] - rd[0][2])  # Eq. (24)
-    ve = (x[3] - rd[1][0], x[4] - rd[1][1], x[5] - rd[1][2])  # Eq. (25)
-    q = (x[6], x[7], x[8], x[9])
-    w = (x[10], x[11], x[12])
+    re, ve, q, w = opening(x, rd)  # Eqs. (24)-(25)
     kp = p.Kp_p
     kv = p.Kd_p
     u1 = (  # Eq. (62)

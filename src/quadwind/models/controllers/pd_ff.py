@@ -56,8 +56,9 @@ from ...kernels.attitude import (
 )
 from ...kernels.quat import cross, rot
 from ...kernels.rotors import allocate_into
+from ...kernels.tracking import opening
 from ...schema import gain, param
-from .. import Controller, register
+from .. import Controller, axis_gains, register
 
 RATES = {"command": RATES_COMMAND, "path": RATES_PATH}
 
@@ -137,7 +138,7 @@ def limits(section, config) -> tuple:
 
 def build(ctx, section) -> PDFFParams:
     tan_, cot_, fz = limits(section, ctx.config)
-    g = {k: tuple(float(v) for v in getattr(section, k)) for k in ("Kp", "Kd", "Kpa", "Kda")}
+    g = axis_gains(section, ("Kp", "Kd", "Kpa", "Kda"))
     return PDFFParams(**g, tilt_tan=tan_, tilt_cot=cot_, fz_min=fz, rates=RATES[section.w_d])
 
 
@@ -147,10 +148,7 @@ def law(p, veh, t, x, rd, psi, mem):
     m = veh.m
     g = veh.g
     J = veh.J
-    re = (x[0] - rd[0][0], x[1] - rd[0][1], x[2] - rd[0][2])  # Eq. (24)
-    ve = (x[3] - rd[1][0], x[4] - rd[1][1], x[5] - rd[1][2])  # Eq. (25)
-    q = (x[6], x[7], x[8], x[9])
-    w = (x[10], x[11], x[12])
+    re, ve, q, w = opening(x, rd)  # Eqs. (24)-(25)
     kp = p.Kp
     kd = p.Kd
     ac = (

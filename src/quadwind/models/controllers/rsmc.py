@@ -37,6 +37,7 @@ from ...kernels.attitude import (
 )
 from ...kernels.quat import RTv, cross
 from ...kernels.rotors import allocate_into
+from ...kernels.tracking import opening
 from ...schema import gain
 from .. import Controller, register
 from ._paper import gains, options
@@ -106,10 +107,7 @@ def law(p, veh, t, x, rd, psi, mem):
     """The RSMC at state ``x`` and time ``t``: an :class:`RSMCState`."""
     m = veh.m
     J = veh.J
-    re = (x[0] - rd[0][0], x[1] - rd[0][1], x[2] - rd[0][2])  # Eq. (24)
-    ve = (x[3] - rd[1][0], x[4] - rd[1][1], x[5] - rd[1][2])  # Eq. (25)
-    q = (x[6], x[7], x[8], x[9])
-    w = (x[10], x[11], x[12])
+    re, ve, q, w = opening(x, rd)  # Eqs. (24)-(25)
     Lp = p.lambda_p
     xi = (ve[0] + Lp[0] * re[0], ve[1] + Lp[1] * re[1], ve[2] + Lp[2] * re[2])  # Eq. (64)
     s0 = switch_fn(xi[0], p.switch, p.boundary)

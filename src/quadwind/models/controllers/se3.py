@@ -72,8 +72,9 @@ from ...kernels.attitude import (
 )
 from ...kernels.quat import cross, rot
 from ...kernels.rotors import allocate_into
+from ...kernels.tracking import opening
 from ...schema import each, nonnegfinite, param
-from .. import Controller, register
+from .. import Controller, axis_gains, register
 
 RATES = {"closed-loop": RATES_CLOSED_LOOP, "command": RATES_COMMAND, "path": RATES_PATH}
 PAPER_M = 135.0
@@ -140,7 +141,7 @@ class SE3State(NamedTuple):
 def build(ctx, section) -> SE3Params:
     c = ctx.config.controller
     tan_, cot_, fz = force_limits(c.max_tilt_deg, c.min_vertical_thrust)
-    g = {k: tuple(float(v) for v in getattr(section, k)) for k in ("kx", "kv", "kR", "kW")}
+    g = axis_gains(section, ("kx", "kv", "kR", "kW"))
     return SE3Params(**g, tilt_tan=tan_, tilt_cot=cot_, fz_min=fz, rates=RATES[section.w_d])
 
 
@@ -247,10 +248,7 @@ def law(p, veh, t, x, rd, psi, mem):
     m = veh.m
     g = veh.g
     J = veh.J
-    ex = (x[0] - rd[0][0], x[1] - rd[0][1], x[2] - rd[0][2])  # Eq. (24)
-    ev = (x[3] - rd[1][0], x[4] - rd[1][1], x[5] - rd[1][2])  # Eq. (25)
-    q = (x[6], x[7], x[8], x[9])
-    W = (x[10], x[11], x[12])
+    ex, ev, q, W = opening(x, rd)  # Eqs. (24)-(25)
     kx = p.kx
     kv = p.kv
     Fd = (
