@@ -235,9 +235,10 @@ def test_4_sweep_force_into_a_foreign_directory_deletes_nothing_of_the_user(tmp_
     assert (d / "thesis.tex").read_text() == "do not touch"
     assert (d / "results" / "measured.parquet").read_bytes() == b"user data"
     assert (d / "study.json").is_file()
-    # a changed study with --force discards only our chunk files
+    # a changed study with --force discards only our chunk files (those the sweep wrote:
+    # journaled as written, not recognised by their names)
     ours = d / "results" / f"p00000-r000000-000007-{'0' * 16}.parquet"
-    ours.write_bytes(b"chunk")
+    write_atomic(ours, lambda p: p.write_bytes(b"chunk"))
     other = load_study("mass-dispersion", quick=False)
     _prepare_dir(d, other, True, 8)
     assert not ours.exists()
@@ -258,22 +259,27 @@ def test_4_sweep_force_never_overwrites_a_users_figure(name, tmp_path, capsys):
     assert (d / name).read_text() == "mine"
 
 
-def test_a_users_file_under_one_of_our_names_is_ours_only_after_an_interruption(tmp_path):
+def test_a_file_named_like_ours_is_ours_only_if_quadwind_wrote_it(tmp_path):
     def ours(rel):
         return rel.endswith(".png")
 
     d = tmp_path / "figs"
     d, foreign, _ = outdir.open_dir(d, "figures", None, ours=ours)
-    (d / "path.png").write_text("ours")
+    write_atomic(d / "path.png", lambda p: p.write_text("ours"))
     outdir.finish_dir(d, "figures", foreign)
     # after a finished command, an unlisted file is the user's, though named like ours
     (d / "wind.png").write_text("the user's")
     with pytest.raises(ConfigError, match="wind.png, which quadwind did not write"):
         outdir.open_dir(d, "figures", None, ours=ours)
     (d / "wind.png").unlink()
-    # a command killed after it wrote a file and before it listed it: the file is ours
+    # a command killed after it wrote a file, before it finished: the file was journaled
     outdir.open_dir(d, "figures", None, ours=ours)
-    (d / "rotors.png").write_text("ours, not listed yet")
+    write_atomic(d / "rotors.png", lambda p: p.write_text("ours, not in the marker yet"))
+    # while a user's file dropped into the interrupted folder is not adopted for its name
+    (d / "states.png").write_text("the user's")
+    with pytest.raises(ConfigError, match="states.png, which quadwind did not write"):
+        outdir.open_dir(d, "figures", None, ours=ours)
+    (d / "states.png").unlink()
     _, foreign, _ = outdir.open_dir(d, "figures", None, ours=ours)
     assert foreign == set()
 

@@ -6,11 +6,21 @@ Rules (docs/config.md, "Output directories"):
   directory, the working directory or one of its ancestors), when it cannot be created
   (under a file, a dangling symlink, a name too long, a parent that is not writable), or
   when it is a file.
-- A directory is *ours* only if it carries our marker :data:`MARKER` (written into every
-  directory quadwind creates, with the list of files it wrote).  A non-empty directory
-  that is not ours is refused, even with ``--force``: ``--force`` replaces our own output,
-  never files we did not write.  Run directories written before the marker existed are
-  recognised by their files (:func:`is_legacy_run`).
+- A directory is *ours* only if it carries our marker :data:`MARKER`, and a file in it is
+  ours only if the marker records it with the size and SHA-256 it had when quadwind wrote
+  it.  A marker is read as a claim, not trusted: an entry must be a plain relative path
+  (no ``..``, not absolute), it is looked up by walking the directory without following
+  a symlink, and a file that no longer matches its record is not ours.  Everything else
+  is *foreign*: a file the marker does not list (whatever its name), a changed file, an
+  entry of a marker that records no hashes (an older quadwind's), every symlink, and a
+  marked folder the marker does not list as its own (a run copied into another run).
+  A foreign entry is named, never deleted, replaced or written through.
+- A non-empty directory that is not ours is refused, even with ``--force``: ``--force``
+  replaces our own output, never files we did not write.
+- A command filling a directory in place (:func:`open_dir`) journals each file it writes
+  (:func:`record`, called by :func:`quadwind.output.write_atomic` before its rename) into
+  :data:`JOURNAL`: a killed command's files are still provably ours when it resumes, and a
+  file is never adopted for its name.
 - A final rename never replaces a directory that appeared (or was replaced) after the
   start check: :func:`remember` notes what the check saw, :func:`unchanged` compares.
 - Temporary siblings carry the writer's PID and our marker; :func:`clean_stale` removes
@@ -19,101 +29,474 @@ Rules (docs/config.md, "Output directories"):
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
 import shutil
+import stat
 import threading
+import uuid
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .schema import ConfigError
 
-#: The ownership marker: a JSON file ``{"tool": "quadwind", "kind": ..., "files": [...]}``.
+#: The ownership marker: a JSON file ``{"tool": "quadwind", "kind": ..., "id": ...,
+#: "files": [...], "hashes": {path: [size, sha256]}, "dirs": {path: id}}``.
 MARKER = ".quadwind.json"
-#: Files of a run directory as written before :data:`MARKER` existed.
-LEGACY_RUN_FILES = frozenset(
-    {"timeseries.parquet", "timeseries.csv", "columns.json", "config.toml", "meta.json"}
-)
+#: The files written so far by a command filling a directory in place, one JSON line each
+#: (folded into :data:`MARKER` when the command finishes).
+JOURNAL = ".quadwind.journal"
+_OWN = frozenset({MARKER, JOURNAL})
 # the longest suffix quadwind appends to a name for its temporary siblings
 _TMP_EXTRA = len(".tmp-4194304-xxxxxxxx.") + 1
 _STALE = re.compile(r"^\..+\.(tmp|old)-(\d+)(-.*)?$|^\.tmp-(\d+)-.+$")
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 
 
 def marker_data(path: Path) -> dict | None:
     """The marker of directory ``path``, or None if it has none (or not a valid one)."""
+    m = Path(path) / MARKER
     try:
-        data = json.loads((Path(path) / MARKER).read_text(encoding="utf-8"))
+        if m.is_symlink():  # a link is not a marker we wrote
+            return None
+        data = json.loads(m.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     return data if isinstance(data, dict) and data.get("tool") == "quadwind" else None
 
 
-def _files(path: Path) -> set[str]:
-    return {str(p.relative_to(path)) for p in path.rglob("*") if p.is_file() and p.name != MARKER}
+def safe_rel(rel) -> bool:
+    """Whether ``rel`` is a plain relative path inside its folder (no ``..``, not absolute)."""
+    if not isinstance(rel, str) or not rel or "\\" in rel or "\x00" in rel:
+        return False
+    if rel.startswith("/") or os.path.isabs(rel):
+        return False
+    return all(part not in ("", ".", "..") for part in rel.split("/"))
 
 
-def write_marker(path: Path, kind: str, files=None, **extra) -> None:
-    """Write our marker into directory ``path``, listing ``files`` (default: all in it)."""
+def digest(path) -> list | None:
+    """``[size, sha256]`` of the regular file ``path`` (a symlink is not followed), or None."""
+    try:
+        fd = os.open(path, os.O_RDONLY | _NOFOLLOW)
+    except OSError:
+        return None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            return None
+        h = hashlib.sha256()
+        while chunk := os.read(fd, 1 << 20):
+            h.update(chunk)
+        return [st.st_size, h.hexdigest()]
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
+def _valid_hash(h) -> bool:
+    return (
+        isinstance(h, list)
+        and len(h) == 2
+        and isinstance(h[0], int)
+        and isinstance(h[1], str)
+        and len(h[1]) == 64
+    )
+
+
+def _journal(root: Path) -> tuple[dict, dict]:
+    """What :data:`JOURNAL` of ``root`` says was written: ``{rel: [hash, ...]}, {rel: {id}}``."""
+    files: dict[str, list] = {}
+    dirs: dict[str, set] = {}
+    j = Path(root) / JOURNAL
+    try:
+        text = "" if j.is_symlink() else j.read_text(encoding="utf-8")
+    except (OSError, ValueError):
+        return files, dirs
+    for line in text.splitlines():
+        try:
+            e = json.loads(line)
+        except ValueError:  # the last line of a killed writer
+            continue
+        if not isinstance(e, dict):
+            continue
+        if safe_rel(e.get("f")) and _valid_hash(e.get("h")):
+            files.setdefault(e["f"], []).append(e["h"])
+        elif safe_rel(e.get("d")) and isinstance(e.get("id"), str):
+            dirs.setdefault(e["d"], set()).add(e["id"])
+    return files, dirs
+
+
+def _claims(root: Path, data: dict) -> tuple[dict, dict]:
+    """What the marker ``data`` of ``root`` and its journal claim quadwind wrote.
+
+    ``{rel: [[size, sha256], ...]}`` (every content quadwind wrote under that name) and
+    ``{rel: {id, ...}}`` (marked subfolders quadwind wrote).  Unsafe entries are dropped.
+    """
+    files: dict[str, list] = {}
+    dirs: dict[str, set] = {}
+    hashes = data.get("hashes")
+    for rel, h in (hashes if isinstance(hashes, dict) else {}).items():
+        if safe_rel(rel) and _valid_hash(h):
+            files[rel] = [h]
+    sub = data.get("dirs")
+    for rel, i in (sub if isinstance(sub, dict) else {}).items():
+        if safe_rel(rel) and isinstance(i, str):
+            dirs[rel] = {i}
+    jf, jd = _journal(root)
+    for rel, hs in jf.items():
+        files.setdefault(rel, []).extend(hs)
+    for rel, ids in jd.items():
+        dirs.setdefault(rel, set()).update(ids)
+    return files, dirs
+
+
+def _matching(path, accepted) -> list | None:
+    """The ``[size, sha256]`` of ``path`` if it is one of ``accepted``, else None."""
+    try:
+        size = os.lstat(path).st_size
+    except OSError:
+        return None
+    if not any(h[0] == size for h in accepted):
+        return None  # a changed size: no need to read it
+    h = digest(path)
+    return h if h in accepted else None
+
+
+@dataclass
+class Survey:
+    """What a directory holds, entry by entry, as :func:`survey` found it."""
+
+    #: every entry (file, symlink, marked subfolder) -> whether it is ours
+    entries: dict = field(default_factory=dict)
+    #: our files: ``rel -> [size, sha256]``
+    files: dict = field(default_factory=dict)
+    #: our marked subfolders: ``rel -> id``
+    dirs: dict = field(default_factory=dict)
+    #: the symlinks (all foreign; never followed nor written through)
+    links: list = field(default_factory=list)
+
+    @property
+    def foreign(self) -> list[str]:
+        """The entries that are not ours, sorted (a folder's name ends in ``/``)."""
+        return sorted(rel for rel, ours in self.entries.items() if not ours)
+
+
+def wholly_ours(s: Survey) -> bool:
+    """Whether every entry :func:`survey` found is ours (a folder of only our output)."""
+    return all(s.entries.values())
+
+
+def survey(root: Path, adopt: bool = False) -> Survey:
+    """Walk directory ``root`` (never following a symlink) and tell each entry's owner.
+
+    A subfolder with a marker of its own answers for its files, if ``root``'s marker
+    lists it as its own (``dirs``: plot's ``RUN/figures``, reproduce's ``runs/ID``); with
+    ``adopt`` (``root`` has no marker yet) any marked subfolder does.
+    """
+    root = Path(root)
+    data = marker_data(root) or {}
+    files, dirs = _claims(root, data)
+    s = Survey()
+
+    def walk(d: Path, prefix: str) -> None:
+        try:
+            entries = sorted(os.scandir(d), key=lambda e: e.name)
+        except OSError:
+            return
+        for e in entries:
+            rel = prefix + e.name
+            if not prefix and e.name in _OWN:
+                continue
+            if e.is_symlink():
+                s.entries[rel] = False
+                s.links.append(rel)
+            elif e.is_dir(follow_symlinks=False):
+                sub = marker_data(e.path)
+                if sub is None:
+                    walk(Path(e.path), rel + "/")
+                    continue
+                sid = sub.get("id")
+                if not isinstance(sid, str) or not (adopt or sid in dirs.get(rel, ())):
+                    s.entries[rel + "/"] = False  # another folder of ours, not this one's
+                    continue
+                inner = survey(Path(e.path))
+                s.dirs[rel] = sid
+                s.entries[rel + "/"] = True
+                for r, ours in inner.entries.items():
+                    if not ours:
+                        s.entries[f"{rel}/{r}"] = False
+                s.links += [f"{rel}/{r}" for r in inner.links]
+            elif e.is_file(follow_symlinks=False):
+                h = _matching(e.path, files.get(rel, ()))
+                s.entries[rel] = h is not None
+                if h is not None:
+                    s.files[rel] = h
+            else:  # a fifo, a socket, a device
+                s.entries[rel] = False
+
+    walk(root, "")
+    return s
+
+
+def label(s: Survey, rel: str) -> str:
+    """``rel`` as a message names it: a symlink and a folder of its own say so."""
+    if rel in s.links:
+        return f"{rel} (a symlink)"
+    if rel.endswith("/"):
+        return f"{rel} (a folder of its own)"
+    return rel
+
+
+def _all_files(path: Path) -> dict:
+    """``[size, sha256]`` of every file below ``path`` (a fresh folder: all of it ours)."""
+    out = {}
+    for dirpath, _, filenames in os.walk(path):
+        d = Path(dirpath)
+        for n in filenames:
+            rel = str((d / n).relative_to(path))
+            if rel in _OWN:
+                continue
+            h = digest(d / n)
+            if h is not None:
+                out[rel] = h
+    return out
+
+
+def write_marker(path: Path, kind: str, files=None, dirs=None, **extra) -> None:
+    """Write our marker into directory ``path``.
+
+    ``files`` maps each file quadwind wrote there to its ``[size, sha256]``; None records
+    every file in ``path`` as it is now (a fresh temporary folder, all of it ours).
+    ``dirs`` maps the marked subfolders quadwind wrote to their markers' ids.
+    """
     path = Path(path)
-    files = sorted(_files(path) if files is None else files)
-    doc = {"tool": "quadwind", "kind": kind, "files": files, **extra}
+    files = _all_files(path) if files is None else dict(files)
+    extra.setdefault("id", uuid.uuid4().hex)
+    doc = {
+        "tool": "quadwind",
+        "kind": kind,
+        "files": sorted(files),
+        "hashes": dict(sorted(files.items())),
+        "dirs": dict(sorted((dirs or {}).items())),
+        **extra,
+    }
     tmp = path / f".tmp-{os.getpid()}-{MARKER}"
     tmp.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
     os.replace(tmp, path / MARKER)
 
 
-def is_legacy_run(path: Path) -> bool:
-    """A run directory of an older quadwind: only run files, and a meta.json of ours."""
-    names = {p.name for p in Path(path).iterdir()}
-    if not names or not names <= LEGACY_RUN_FILES or "meta.json" not in names:
-        return False
-    try:
-        return "quadwind_version" in json.loads((Path(path) / "meta.json").read_text())
-    except (OSError, ValueError):
-        return False
+def _extras(data: dict) -> dict:
+    managed = ("tool", "kind", "files", "hashes", "dirs")
+    return {k: v for k, v in data.items() if k not in managed}
 
 
 def is_ours(path: Path) -> bool:
-    """Whether directory ``path`` was written by quadwind."""
-    return marker_data(path) is not None or is_legacy_run(path)
+    """Whether directory ``path`` carries our marker (its files are checked one by one).
+
+    A folder that merely looks like a run of an older quadwind (a ``meta.json``) is not:
+    a user's copy of such files would be replaced.
+    """
+    return marker_data(path) is not None
 
 
 def foreign_files(path: Path) -> list[str]:
-    """Files in our directory ``path`` that its marker does not list (a user's additions).
+    """The entries of our directory ``path`` that are not provably ours (see :func:`survey`)."""
+    return survey(path).foreign if marker_data(path) is not None else []
 
-    A subdirectory with a marker of its own answers for the files in it (recursively):
-    ``quadwind plot RUN`` writes ``RUN/figures``, whose figures a ``run --force`` of that
-    folder called "files quadwind did not write", while a user's file in it stays foreign.
+
+def add_files(path: Path, names) -> None:
+    """Record ``names`` (files just written into our directory ``path``) in its marker.
+
+    A directory without our marker is left as it is: the files are then the user's folder's.
     """
     path = Path(path)
     data = marker_data(path)
     if data is None:
-        return []
-    ours = set(data.get("files", [])) | {MARKER}
-    out = []
-    for dirpath, dirnames, filenames in os.walk(path):
-        d = Path(dirpath)
-        if d != path and marker_data(d) is not None:
-            dirnames[:] = []  # the first marked folder on the way decides, by its own list
-            inner = (str(d.relative_to(path) / rel) for rel in foreign_files(d))
-        else:
-            inner = (str((d / n).relative_to(path)) for n in filenames)
-        out += [rel for rel in inner if rel not in ours]
-    return sorted(out)
+        return
+    files, _ = _claims(path, {"hashes": data.get("hashes")})
+    hashes = {rel: hs[0] for rel, hs in files.items()}
+    for n in names:
+        h = digest(path / n) if safe_rel(n) and not (path / n).is_symlink() else None
+        if h is not None:
+            hashes[n] = h
+    dirs = data.get("dirs") if isinstance(data.get("dirs"), dict) else {}
+    write_marker(path, data.get("kind", "run"), files=hashes, dirs=dirs, **_extras(data))
 
 
-def add_files(path: Path, names) -> None:
-    """List ``names`` (files just written into our directory ``path``) in its marker.
+def add_dir(parent: Path, name: str) -> None:
+    """Record our marked folder ``parent/name`` in the marker of ``parent``, if it has one.
 
-    A directory without our marker is left as it is: the files are then the user's folder's.
+    ``quadwind plot RUN`` writes ``RUN/figures``: the run's ``--force`` may then replace it,
+    while a folder copied into the run, marked or not, stays foreign.
     """
-    data = marker_data(path)
+    parent = Path(parent)
+    sub = marker_data(parent / name) or {}
+    if not isinstance(sub.get("id"), str):
+        return
+    if _root_of(parent / name) is not None:  # a folder being filled journals it
+        record_dir(parent / name)
+        return
+    data = marker_data(parent)
     if data is None:
         return
-    files = sorted(set(data.get("files", [])) | set(names))
-    extra = {k: v for k, v in data.items() if k not in ("tool", "kind", "files")}
-    write_marker(path, data.get("kind", "run"), files=files, **extra)
+    dirs = dict(data.get("dirs")) if isinstance(data.get("dirs"), dict) else {}
+    dirs[name] = sub["id"]
+    hashes = data.get("hashes") if isinstance(data.get("hashes"), dict) else {}
+    write_marker(parent, data.get("kind", "run"), files=hashes, dirs=dirs, **_extras(data))
+
+
+# directories being filled in place (open_dir, amend): writes into them are journaled
+_open: set[str] = set()
+_open_lock = threading.Lock()
+
+
+def _root_of(path: Path) -> tuple[Path, str] | None:
+    """The innermost directory being filled that holds ``path``, and ``path`` inside it."""
+    a = os.path.abspath(path)
+    with _open_lock:
+        roots = [r for r in _open if a.startswith(r + os.sep)]
+    if not roots:
+        return None
+    r = max(roots, key=len)
+    return Path(r), a[len(r) + 1 :].replace(os.sep, "/")
+
+
+def _register(root: Path) -> None:
+    with _open_lock:
+        _open.add(os.path.abspath(root))
+
+
+def _unregister(root: Path) -> None:
+    with _open_lock:
+        _open.discard(os.path.abspath(root))
+
+
+def _append(root: Path, entry: dict) -> None:
+    line = (json.dumps(entry) + "\n").encode()
+    fd = os.open(Path(root) / JOURNAL, os.O_WRONLY | os.O_CREAT | os.O_APPEND | _NOFOLLOW, 0o666)
+    try:
+        os.write(fd, line)  # one write per line with O_APPEND: threads do not interleave
+    finally:
+        os.close(fd)
+
+
+def _on_the_way(root: Path, rel: str) -> str | None:
+    """The first symlink (or non-folder) among the folders from ``root`` to ``rel``."""
+    p = Path(root)
+    for part in rel.split("/")[:-1]:
+        p = p / part
+        try:
+            mode = os.lstat(p).st_mode
+        except FileNotFoundError:
+            return None  # made by the writer (mkdir), below here nothing exists yet
+        except OSError:
+            return str(p)
+        if not stat.S_ISDIR(mode):
+            return str(p)
+    return None
+
+
+def check_write(path: Path) -> None:
+    """Refuse to write ``path`` in a directory being filled if that would follow a symlink
+    or replace a file quadwind did not write there."""
+    found = _root_of(path)
+    if found is None:
+        return
+    root, rel = found
+    link = _on_the_way(root, rel) if safe_rel(rel) else str(path)
+    if link is not None:
+        raise ConfigError(
+            f"{link}: is a symlink (or not a folder); quadwind never writes through one, "
+            f"so {path} was not written"
+        )
+    p = Path(path)
+    if p.is_symlink() or (p.exists() and not owned(root, rel)):
+        raise ConfigError(
+            f"{path}: exists and was not written by quadwind (or was changed since); it "
+            "was not replaced: move it, and run the command again"
+        )
+
+
+def owned(root: Path, rel: str) -> bool:
+    """Whether ``root/rel`` is a file quadwind wrote, as its marker or journal record it."""
+    root = Path(root)
+    if not safe_rel(rel) or _on_the_way(root, rel) is not None:
+        return False
+    files, _ = _claims(root, marker_data(root) or {})
+    return _matching(root / rel, files.get(rel, ())) is not None
+
+
+def record(path: Path, written: Path | None = None) -> None:
+    """Journal ``path`` (its content is the file ``written``, default ``path``) if it lies
+    in a directory being filled: call it before the rename that puts it in place."""
+    found = _root_of(path)
+    if found is None:
+        return
+    root, rel = found
+    h = digest(written if written is not None else path)
+    if h is not None and safe_rel(rel):
+        _append(root, {"f": rel, "h": h})
+
+
+def record_dir(path: Path) -> None:
+    """Journal our marked folder ``path`` if it lies in a directory being filled."""
+    found = _root_of(path)
+    sid = (marker_data(path) or {}).get("id")
+    if found is not None and isinstance(sid, str) and safe_rel(found[1]):
+        _append(found[0], {"d": found[1], "id": sid})
+
+
+def remove_ours(root: Path, rels) -> None:
+    """Delete those of ``rels`` that are provably ours (each checked now); keep the rest."""
+    for rel in rels:
+        if owned(root, rel):
+            (Path(root) / rel).unlink(missing_ok=True)
+
+
+@contextmanager
+def amend(path: Path):
+    """Journal what the block writes into our directory ``path``, then record it in the
+    marker (``plot`` of a reproduction, ``animate`` into a run).  A directory without our
+    marker is left as it is: the files are then the user's folder's."""
+    path = Path(path)
+    if marker_data(path) is None or _root_of(path / "x") is not None:
+        yield
+        return
+    _register(path)
+    try:
+        yield
+    finally:
+        _unregister(path)
+        data = marker_data(path) or {}
+        files, _ = _claims(path, data)
+        hashes = {}
+        for rel, accepted in files.items():
+            h = _matching(path / rel, accepted) if _on_the_way(path, rel) is None else None
+            if h is not None:
+                hashes[rel] = h
+        _, dirs = _claims(path, data)
+        write_marker(
+            path, data.get("kind", "run"), files=hashes, dirs=_current(path, dirs), **_extras(data)
+        )
+        (path / JOURNAL).unlink(missing_ok=True)
+
+
+def _current(root: Path, claimed: dict) -> dict:
+    """Of the claimed marked subfolders ``{rel: {id}}``, those still there: ``{rel: id}``."""
+    out = {}
+    for rel, ids in claimed.items():
+        sid = (
+            (marker_data(Path(root) / rel) or {}).get("id")
+            if _on_the_way(root, rel + "/x") is None
+            else None
+        )
+        if sid in ids and not (Path(root) / rel).is_symlink():
+            out[rel] = sid
+    return out
 
 
 def names(items, shown: int = 3) -> str:
@@ -213,19 +596,34 @@ def check_owned(out: Path, force: bool, what: str = "--out") -> None:
     if not out.is_dir() or not any(out.iterdir()):
         return
     flag = "--force" if what.startswith("--") else "force=True"  # no command line in Python
-    if not is_ours(out):
+    data = marker_data(out)
+    if data is None:
         raise ConfigError(
             f"{what} {out}: directory exists, is not empty and was not written by quadwind; "
             f"choose another directory ({flag} never deletes files quadwind did not write)"
         )
     if not force:
         raise ConfigError(f"{what} {out}: directory exists and is not empty; use {flag} to replace")
-    extra = foreign_files(out)
-    if extra:
-        raise ConfigError(
-            f"{what} {out}: holds files quadwind did not write ({names(extra)}); "
-            f"{flag} replaces only quadwind's own output: move them first"
+    check_wholly_ours(out, flag, what, data)
+
+
+def check_wholly_ours(out: Path, flag: str, what: str, data: dict | None = None) -> None:
+    """Refuse our directory ``out`` if anything in it is not provably ours, naming it."""
+    s = survey(out)
+    if wholly_ours(s):
+        return
+    data = marker_data(out) if data is None else data
+    old = ""
+    if data is not None and not isinstance(data.get("hashes"), dict):
+        old = (
+            " (its marker, of an older quadwind, records no content hashes: nothing in it is "
+            "provably quadwind's)"
         )
+    which = names(label(s, r) for r in s.foreign)
+    raise ConfigError(
+        f"{what} {out}: holds files quadwind did not write ({which}){old}; {flag} replaces "
+        "only quadwind's own output: move them first"
+    )
 
 
 # what the start check saw, per target and thread (two threads may race like two
@@ -347,28 +745,23 @@ def dir_mode() -> int:
     return 0o777 & ~umask()
 
 
-def _in_marked_subdir(root: Path, rel: str) -> bool:
-    """Whether file ``rel`` lies in a subdirectory of ``root`` that carries our marker."""
-    parts = Path(rel).parts[:-1]
-    return any((root.joinpath(*parts[: i + 1]) / MARKER).is_file() for i in range(len(parts)))
-
-
 def open_dir(
-    out, kind: str, force: bool | None, what: str = "--out", ours=None
+    out, kind: str, force: bool | None, what: str = "--out", ours=None, subdirs=()
 ) -> tuple[Path, set[str], dict]:
     """Check and claim a directory that a command fills in place (reproduce, sweep).
 
     Refuses a dangerous or unwritable target, a non-empty directory quadwind did not write
-    (unless ``force``: then only files quadwind writes are touched), and a directory of
-    another kind of output.  Creates ``out`` and marks it ``state = "running"``.
+    (unless ``force``: then only files quadwind wrote are touched), a directory of another
+    kind of output, a foreign file where the command writes one of its own (``ours(rel)``),
+    and a symlink where it writes (in one of ``subdirs``, or named like its own files).
+    Creates ``out``, marks it ``state = "running"`` and journals what is written into it
+    until :func:`finish_dir`.
 
     ``force=None`` is a command without ``--force`` (plot, compare): the refusal does not
     offer it.
 
-    Returns the resolved path, the files that are not ours (never to be deleted: those the
-    marker recorded as foreign when quadwind first wrote here, and any file since that is
-    neither listed, nor in a marked subdirectory, nor, after an interrupted command, named
-    as ours by ``ours(rel_path)``), and the previous marker (``{}`` if none).
+    Returns the resolved path, the entries that are not ours (never to be deleted or
+    replaced; see :func:`survey`), and the previous marker (``{}`` if none).
     """
     out = check_target(out, what)
     old = (marker_data(out) if out.is_dir() else None) or {}
@@ -378,41 +771,55 @@ def open_dir(
             f"{what} {out}: holds quadwind {old.get('kind')} output, not a {kind}; "
             "choose another directory"
         )
-    # every file inside directories that carry our marker (the runs of an interrupted
-    # command): all of it is ours, though the top has no marker yet
-    all_ours = nonempty and all(_in_marked_subdir(out, rel) for rel in _files(out))
-    if nonempty and not old and not force and not all_ours:
-        raise ConfigError(
-            f"{what} {out}: directory exists, is not empty and was not written by quadwind; "
-            + (
-                "give a new folder (files quadwind did not write are never overwritten)"
-                if force is None
-                else "choose another directory, or --force to write into it (files quadwind "
-                "did not write are never deleted)"
+    s = survey(out, adopt=not old) if nonempty else Survey()
+    # without a top marker, a folder of only our marked folders (the runs of a command
+    # killed before it marked the top) is ours; anything else needs --force
+    if nonempty and not old and not wholly_ours(s):
+        if not force:
+            raise ConfigError(
+                f"{what} {out}: directory exists, is not empty and was not written by "
+                "quadwind; "
+                + (
+                    "give a new folder (files quadwind did not write are never overwritten)"
+                    if force is None
+                    else "choose another directory, or --force to write into it (files "
+                    "quadwind did not write are never deleted)"
+                )
             )
-        )
-    out.mkdir(parents=True, exist_ok=True)
-    clean_stale(out)  # the half-written files of a killed run (write_atomic's .tmp-PID-*)
-    listed = set(old.get("files", []))
-    foreign = set(old.get("foreign", [])) & _files(out)
-    # a finished command listed every file it wrote, so an unlisted file is the user's even
-    # where quadwind would put one of its own (a figure's name); an interrupted one may have
-    # written files it had not listed yet
-    interrupted = old.get("state") == "running"
-    for rel in _files(out) - listed - foreign:
-        if _in_marked_subdir(out, rel):
-            continue  # a run directory of ours
-        if not (interrupted and ours is not None and ours(rel)):
-            foreign.add(rel)
+        s = survey(out)  # with --force into a user's folder, its marked folders are the user's
+    for rel in s.links:
+        if rel.split("/")[0] in subdirs or (ours is not None and ours(rel)):
+            try:
+                to = os.readlink(out / rel)
+            except OSError:
+                to = "?"
+            raise ConfigError(
+                f"{what} {out}: {rel} is a symlink (to {to}); quadwind never writes through "
+                "one: replace it with a folder of its own, or give another directory"
+            )
+    for d in subdirs:
+        if (out / d).exists() and not (out / d).is_dir():
+            raise ConfigError(
+                f"{what} {out}: holds a file {d}, where quadwind writes a folder; move it first"
+            )
+    foreign = set(s.foreign)
     # --force writes beside a user's files, never over them
     clash = sorted(rel for rel in foreign if ours is not None and ours(rel))
     if clash:
         raise ConfigError(
-            f"{what} {out}: holds {names(clash)}, which quadwind did not write and "
-            f"would overwrite; move {'it' if len(clash) == 1 else 'them'} first"
+            f"{what} {out}: holds {names(clash)}, which quadwind did not write (or which was "
+            f"changed since) and would overwrite; move {'it' if len(clash) == 1 else 'them'} "
+            "first"
         )
-    keep = {k: v for k, v in old.items() if k not in ("tool", "kind", "files", "state", "foreign")}
-    write_marker(out, kind, files=listed, state="running", foreign=sorted(foreign), **keep)
+    out.mkdir(parents=True, exist_ok=True)
+    clean_stale(out)  # the half-written files of a killed run (write_atomic's .tmp-PID-*)
+    keep = {k: v for k, v in _extras(old).items() if k not in ("state", "foreign")}
+    write_marker(
+        out, kind, files=s.files, dirs=s.dirs, state="running", foreign=sorted(foreign), **keep
+    )
+    # the journal restarts from what was checked now: an old line proves nothing more
+    (out / JOURNAL).unlink(missing_ok=True)
+    _register(out)
     return out, foreign, old
 
 
@@ -424,8 +831,10 @@ def claim(out, kind: str, ours, what: str = "--out"):
     that holds files quadwind did not write is refused, and a file of the user's is never
     overwritten.  The folder is locked while the command writes (``flock`` on the folder
     itself), so a second command into the same folder is refused instead of mixing its
-    figures with the first one's.
+    figures with the first one's.  Written into a folder of ours (``RUN/figures``), the
+    folder joins the parent's marker.
     """
+    given = Path(out)
     p = check_target(out, what)
     p.mkdir(parents=True, exist_ok=True, mode=dir_mode())
     fd = os.open(p, os.O_RDONLY)
@@ -442,13 +851,57 @@ def claim(out, kind: str, ours, what: str = "--out"):
                 "finish, or give another folder"
             ) from None
         p, foreign, _ = open_dir(p, kind, None, what, ours=ours)
-        yield p, foreign
+        try:
+            yield p, foreign
+        finally:
+            _unregister(p)
         finish_dir(p, kind, foreign)
+        if not given.is_symlink():  # a linked --out is followed: its parent is not ours
+            add_dir(p.parent, p.name)
     finally:
         os.close(fd)
 
 
-def finish_dir(out: Path, kind: str, foreign: set[str], **extra) -> None:
-    """Mark ``out`` finished (the last write): every file but the ``foreign`` ones is ours."""
-    files = _files(out) - set(foreign)
-    write_marker(out, kind, files=files, state="finished", foreign=sorted(foreign), **extra)
+def finish_dir(out: Path, kind: str, foreign=(), **extra) -> None:
+    """Mark ``out`` finished (the last write): what quadwind provably wrote is recorded."""
+    out = Path(out)
+    data = marker_data(out) or {}
+    s = survey(out)
+    _unregister(out)
+    write_marker(
+        out,
+        kind,
+        files=s.files,
+        dirs=s.dirs,
+        state="finished",
+        foreign=s.foreign,
+        **{"id": data["id"]} if isinstance(data.get("id"), str) else {},
+        **extra,
+    )
+    (out / JOURNAL).unlink(missing_ok=True)
+
+
+def write_atomic(path: Path, write) -> Path:
+    """Call ``write(tmp)`` on a hidden sibling of ``path``, then rename it into place.
+
+    A reader never sees a half-written file: it sees the old one or the new one (a full
+    disk leaves nothing under the final name).  The hidden name (a
+    dot-file) is also skipped by Parquet dataset readers.  In a directory a command fills in
+    place, the file is journaled before the rename (:func:`record`), and neither a symlink
+    on the way nor a file quadwind did not write is followed or replaced (:func:`check_write`).
+    """
+    path = Path(path)
+    check_write(path)
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    try:
+        write(tmp)
+        record(path, tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """:func:`write_atomic` for a text file."""
+    return write_atomic(path, lambda p: p.write_text(text))

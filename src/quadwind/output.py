@@ -187,25 +187,9 @@ def run_meta(result: Result, extra: dict | None = None, command: str = "") -> di
     return meta
 
 
-def write_atomic(path: Path, write) -> Path:
-    """Call ``write(tmp)`` on a hidden sibling of ``path``, then rename it into place.
-
-    A reader never sees a half-written file: it sees the old one or the new one.  The
-    hidden name (a dot-file) is also skipped by Parquet dataset readers.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
-def write_text_atomic(path: Path, text: str) -> Path:
-    """:func:`write_atomic` for a text file."""
-    return write_atomic(path, lambda p: p.write_text(text))
+# in outdir (below report and output, which both write atomically); kept here by name
+write_atomic = outdir.write_atomic
+write_text_atomic = outdir.write_text_atomic
 
 
 def check_out(out: Path, force: bool = False, what: str = "--out") -> Path:
@@ -241,6 +225,7 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "-
             yield tmp
             outdir.write_marker(tmp, kind)
             _swap_in(tmp, out, what)
+            outdir.record_dir(out)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
@@ -276,6 +261,8 @@ def _swap_in(tmp: Path, out: Path, what: str = "--out") -> None:
     # writer filled since (it was absent or empty when checked) is theirs
     if not outdir.unchanged(out):
         raise _written_first(out, what)
+    # a file the user added since the start check is not deleted with the old folder
+    outdir.check_wholly_ours(out, "--force" if what.startswith("--") else "force=True", what)
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     os.replace(out, old)
     os.replace(tmp, out)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..outdir import write_atomic
 from .figures import _plt
 
 MAX_FRAMES = 120
@@ -151,14 +152,18 @@ def animate(
     anim = animation.FuncAnimation(fig, frame, frames=len(idx), interval=1000 / fps, blit=False)
     out.parent.mkdir(parents=True, exist_ok=True)
     frame(len(idx) // 2)
-    fig.savefig(frame_path(out), dpi=DPI, metadata={"Comment": SIGNATURE})  # a still
-    tmp = out.with_name(f".{out.name}.tmp{out.suffix}")
+    # every file under a temporary name first: a full disk leaves none truncated under its own
+    write_atomic(  # a still
+        frame_path(out),
+        lambda tmp: fig.savefig(tmp, format="png", dpi=DPI, metadata={"Comment": SIGNATURE}),
+    )
     # Animation.save draws every frame twice: after each update it calls draw_idle, which
     # a non-interactive canvas (Agg) carries out at once, and then the writer's savefig
     # draws the frame again; the second draw alone makes the file, so the first is skipped
     # (this figure is never shown): half the time, the same frames
     fig.canvas.draw_idle = lambda *args, **kwargs: None
-    try:
+
+    def write(tmp):
         if out.suffix.lower() == ".html":
             page = offline_buttons(anim.to_jshtml(fps=fps, default_mode="once"))
             tmp.write_text(f"<!-- {SIGNATURE} -->\n{page}")
@@ -169,9 +174,10 @@ def animate(
                 raise ValueError(f"{out}: MP4 needs ffmpeg; write .gif or .html instead")
             writer = animation.FFMpegWriter(fps=fps, metadata={"comment": SIGNATURE})
             anim.save(tmp, writer=writer, dpi=DPI)
-        tmp.replace(out)
+
+    try:
+        write_atomic(out, write)
     finally:
-        tmp.unlink(missing_ok=True)
         plt.close(fig)
     return out
 

@@ -20,6 +20,8 @@ def source_dir() -> Path | None:
 
 def bundle(out: Path, pages: tuple[str, ...]) -> list[str]:
     """Copy ``pages`` (file names in ``docs/``) into ``out/docs``; return those copied."""
+    from ..outdir import write_text_atomic
+
     src = source_dir()
     done = []
     if src is None:
@@ -30,8 +32,8 @@ def bundle(out: Path, pages: tuple[str, ...]) -> list[str]:
         if not p.is_file():
             continue
         text = p.read_text()
-        (out / "docs" / name).write_text(text)
+        write_text_atomic(out / "docs" / name, text)
         html = to_html(text, src, f"quadwind: {Path(name).stem}")
-        (out / "docs" / name).with_suffix(".html").write_text(html)
+        write_text_atomic((out / "docs" / name).with_suffix(".html"), html)
         done.append(name)
     return done

@@ -79,9 +79,18 @@ def read_columns(path) -> dict:
 def _save(fig, out: Path, name: str) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = []
+    from ..outdir import write_atomic
+
     for ext in ("png", "svg"):
         p = out / f"{name}.{ext}"
-        fig.savefig(p, bbox_inches="tight", metadata={"Date": None} if ext == "svg" else None)
+        meta = {"Date": None} if ext == "svg" else None
+        # under a temporary name: a full disk leaves no truncated figure under its own
+        write_atomic(
+            p,
+            lambda tmp, ext=ext, meta=meta: fig.savefig(
+                tmp, format=ext, bbox_inches="tight", metadata=meta
+            ),
+        )
         paths.append(p)
     import matplotlib.pyplot as plt
 

@@ -201,6 +201,8 @@ def check_animation_target(path, force: bool = False) -> Path:
             f"--out {p}: is a folder; give a file name ending in {', '.join(FORMATS)}"
         )
     for f in (p, frame_path(p)):
+        if f.is_symlink():  # replaced, the link would go; written through, its target
+            raise ConfigError(f"--out {p}: {f} is a symlink; give another file name")
         if f.is_dir():
             raise ConfigError(f"--out {p}: {f} is a folder; give another file name")
         if f.exists() and not signed(f):
@@ -269,14 +271,14 @@ def animate_run(
     frames = check_frames(MAX_FRAMES if frames is None else frames)
     path = check_animation_target(path, force)
     from ..config import load as load_config
-    from ..report.animate import frame_path
     from ..sim import geometry
 
     d = Path(d)
     cols, meta = source if source is not None else read_animation_source(d)
     positions, _ = geometry(load_config(str(d / "config.toml"), allow_plugins=allow_plugins))
     title = _title(d, meta)
-    written = animate(cols, np.asarray(positions), path, title, frames=frames)
-    # a run folder's --force (and its "files quadwind did not write") then knows them
-    outdir.add_files(written.parent, [written.name, frame_path(written).name])
+    # into a folder of ours (a run's), the two files join its marker: its --force (and its
+    # "files quadwind did not write") then knows them
+    with outdir.amend(path.parent):
+        written = animate(cols, np.asarray(positions), path, title, frames=frames)
     return written

@@ -326,8 +326,12 @@ def write_history(study, path: Path) -> Path:
     ax.legend(loc="upper right")
     ax.set_title(f"{study.study_name}: {len(xs)} trials")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from ..outdir import write_atomic
+
+    try:  # under a temporary name: a full disk leaves no truncated history.png
+        write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    finally:
+        plt.close(fig)
     return path
 
 

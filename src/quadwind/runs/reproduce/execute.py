@@ -127,6 +127,10 @@ _OURS = re.compile(
 )
 
 
+#: the folders reproduce writes into (never through a symlink)
+SUBDIRS = ("runs", "figures", "docs", "league")
+
+
 def _ours(rel: str) -> bool:
     """A file reproduce writes, by its name (a killed reproduce has not listed them yet)."""
     return bool(_OURS.match(rel))
@@ -152,7 +156,7 @@ def reproduce(out, quick=False, seed=1, jobs=0, force=False, progress=True) -> d
     specs = plan(seed, quick)
     for s in specs:  # validate every config before any work
         s.config()
-    out, foreign, old = outdir.open_dir(out, "reproduce", force, ours=_ours)
+    out, foreign, old = outdir.open_dir(out, "reproduce", force, ours=_ours, subdirs=SUBDIRS)
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     jobs = jobs or (os.cpu_count() or 1)
@@ -172,10 +176,10 @@ def reproduce(out, quick=False, seed=1, jobs=0, force=False, progress=True) -> d
     from .league import ANCHOR, run_league, section
 
     claims = evaluate_claims(rows, seed, 2 if quick else N_SEEDS, baselines=ANCHOR)
-    # stale figures of an earlier reproduction go, but only files we wrote (the marker's)
-    for name in old.get("files", []):
-        if name.startswith("figures/") and name not in foreign:
-            (out / name).unlink(missing_ok=True)
+    # stale figures of an earlier reproduction go, but only files provably ours: found by
+    # walking figures/ (a marker's entry is a claim, not a path to follow), each checked
+    ours_now = outdir.survey(out).files
+    outdir.remove_ours(out, sorted(rel for rel in ours_now if rel.startswith("figures/")))
     figures = draw_figures(out, rows, seed, quick)
     league_rows, league_meta = run_league(out, quick, seed, jobs, progress=progress)
     write_report(out, rows, claims, seed, quick, figures, [section(league_rows, league_meta)])
@@ -204,7 +208,18 @@ def replot(out) -> list[Path]:
     path = out / "metrics.csv"
     if not path.is_file():
         raise ConfigError(f"{out}: no metrics.csv; run 'quadwind reproduce --out {out}' first")
+    if (outdir.marker_data(out) or {}).get("kind") != "reproduce":
+        raise ConfigError(
+            f"{out}: holds a metrics.csv but was not written by quadwind reproduce; plot "
+            "redraws only a reproduction's own figures"
+        )
+    if (out / "figures").is_symlink():
+        raise ConfigError(
+            f"{out}: figures is a symlink; quadwind never writes through one: replace it "
+            "with a folder"
+        )
     rows = read_metrics_csv(path)
     seeds = sorted({r["seed"] for r in rows if r["study"] == "main"})
     quick = all(r["duration"] < 100 for r in rows)
-    return draw_figures(out, rows, seeds[0], quick)
+    with outdir.amend(out):  # the redrawn figures stay provably ours
+        return draw_figures(out, rows, seeds[0], quick)

@@ -158,6 +158,9 @@ class SweepOutcome:
 _FIGURE = re.compile(r"^figures/(sweep_[A-Za-z0-9_]+|heatmap_success)\.(png|svg)$")
 
 
+_SUBDIRS = ("results", "figures")
+
+
 def _ours(rel: str) -> bool:
     """A file a sweep writes, by its name (chunk files of a killed sweep are not listed)."""
     parts = rel.split("/")
@@ -179,14 +182,9 @@ def _prepare_dir(out: Path, study: Study, force: bool, chunk: int) -> tuple[int,
     """
     meta = out / "study.json"
     old = {}
-    if meta.is_file() and outdir.marker_data(out) is None:
-        try:  # a sweep directory of a quadwind without the marker: its study.json says so
-            legacy = json.loads(meta.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            legacy = {}
-        if isinstance(legacy, dict) and "hash" in legacy:
-            outdir.write_marker(out, "sweep", state="running")
-    out, foreign, mark = outdir.open_dir(out, "sweep", force, ours=_ours)
+    # a study.json is no proof of a sweep's folder (a user's copy of one is as good): only
+    # our marker, and each file's recorded hash, are
+    out, foreign, mark = outdir.open_dir(out, "sweep", force, ours=_ours, subdirs=_SUBDIRS)
     if meta.exists():
         try:
             old = json.loads(meta.read_text(encoding="utf-8"))
@@ -202,14 +200,8 @@ def _prepare_dir(out: Path, study: Study, force: bool, chunk: int) -> tuple[int,
             )
     elif (out / "results").exists() and any((out / "results").iterdir()) and not force:
         raise ConfigError(f"{out}/results exists without study.json; use --force to discard it")
-    if force:
-        res = out / "results"
-        for f in res.glob("p*.parquet") if res.is_dir() else ():
-            if SWEEP_CHUNK_FILE.match(f.name) and f"results/{f.name}" not in foreign:
-                f.unlink()
-        for name in mark.get("files", []):
-            if not name.startswith("results/") and name not in foreign:
-                (out / name).unlink(missing_ok=True)
+    if force:  # another study's output goes: the files provably ours, each checked now
+        outdir.remove_ours(out, sorted(outdir.survey(out).files))
     (out / "results").mkdir(parents=True, exist_ok=True)
     doc = {
         "name": study.name,
@@ -276,8 +268,7 @@ def run_sweep(
             client[0].close()
         raise
     res_dir = out / "results"
-    for stale in res_dir.glob(".tmp-*"):
-        stale.unlink(missing_ok=True)
+    outdir.clean_stale(res_dir)  # a killed writer's chunks; never a live one's, nor a user's
     chunks = plan_chunks(study, chunk)
     todo = [c for c in chunks if not (res_dir / c.filename).exists()]
     skipped = len(chunks) - len(todo)
