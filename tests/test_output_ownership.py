@@ -12,6 +12,7 @@ handling, the part under test, is the real one); ``run --force`` is refused befo
 flight, so the refusals cost no flight either.
 """
 
+import errno
 import hashlib
 import json
 import shutil
@@ -24,7 +25,7 @@ import quadwind.runs.reproduce  # noqa: F401  (its execute module, stubbed below
 from quadwind import outdir
 from quadwind.cli import main
 from quadwind.config import ConfigError
-from quadwind.output import atomic_dir, write_atomic, write_text_atomic
+from quadwind.output import atomic_dir, write_atomic, write_run, write_text_atomic
 
 SHORT = ["--set", "simulation.duration=0.05"]
 
@@ -251,6 +252,49 @@ def test_plot_of_a_reproduction_redraws_only_its_own_figures(fake_reproduce, tmp
     assert main(["plot", str(mine)]) == 2
     assert "not written by quadwind reproduce" in capsys.readouterr().err
     assert (mine / "figures" / "fig4_path.png").read_bytes() == b"my own figure"
+
+
+# --------------------------------------------------------------------------------------
+# a full disk: nothing truncated under its final name, and the error names the file
+
+
+def test_a_full_disk_leaves_no_truncated_figure_and_names_it(fake_reproduce, tmp_path, capsys):
+    from matplotlib.figure import Figure
+
+    savefig = Figure.savefig
+
+    def full_disk(self, fname, *args, **kwargs):
+        if str(fname).endswith(".svg"):
+            Path(fname).write_text("<svg><!-- cut")  # what the disk took before it filled
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return savefig(self, fname, *args, **kwargs)
+
+    out = tmp_path / "R"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(Figure, "savefig", full_disk)
+        assert fake_reproduce(out) == 1  # the CLI's status for a failing file system
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert f"{out / 'figures' / 'fig4_path.svg'}: No space left on device" in err
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["fig4_path.png"]
+
+
+def test_a_full_disk_while_a_run_is_written_names_the_file(tmp_path, monkeypatch, capsys):
+    from quadwind import output
+    from quadwind.cli.errors import last_resort
+
+    def full_disk(path, result, fmt="parquet"):
+        Path(path).write_bytes(b"PAR1 cut")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(output, "write_timeseries", full_disk)
+    out = tmp_path / "R"
+    with pytest.raises(OSError) as exc:
+        write_run(out, None)
+    assert last_resort(exc.value) == 1
+    err = capsys.readouterr().err
+    assert f"{out / 'timeseries.parquet'}: No space left on device" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing left, no temp folder
 
 
 # --------------------------------------------------------------------------------------

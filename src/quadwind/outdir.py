@@ -881,11 +881,18 @@ def finish_dir(out: Path, kind: str, foreign=(), **extra) -> None:
     (out / JOURNAL).unlink(missing_ok=True)
 
 
+def named(exc: OSError, path) -> OSError:
+    """``exc`` naming ``path`` (a full disk raises from a write, which names no file)."""
+    err = OSError(exc.errno, exc.strerror or str(exc), os.fspath(path))
+    err.__cause__ = exc
+    return err
+
+
 def write_atomic(path: Path, write) -> Path:
     """Call ``write(tmp)`` on a hidden sibling of ``path``, then rename it into place.
 
     A reader never sees a half-written file: it sees the old one or the new one (a full
-    disk leaves nothing under the final name).  The hidden name (a
+    disk leaves nothing under the final name, and the error names it).  The hidden name (a
     dot-file) is also skipped by Parquet dataset readers.  In a directory a command fills in
     place, the file is journaled before the rename (:func:`record`), and neither a symlink
     on the way nor a file quadwind did not write is followed or replaced (:func:`check_write`).
@@ -894,7 +901,10 @@ def write_atomic(path: Path, write) -> Path:
     check_write(path)
     tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
     try:
-        write(tmp)
+        try:
+            write(tmp)
+        except OSError as exc:
+            raise named(exc, path) from exc
         record(path, tmp)
         os.replace(tmp, path)
     finally:

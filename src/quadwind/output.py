@@ -188,6 +188,7 @@ def run_meta(result: Result, extra: dict | None = None, command: str = "") -> di
 
 
 # in outdir (below report and output, which both write atomically); kept here by name
+named = outdir.named
 write_atomic = outdir.write_atomic
 write_text_atomic = outdir.write_text_atomic
 
@@ -213,6 +214,7 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "-
 
     The temporary sibling is removed on every failure path; it carries our marker (so
     :func:`quadwind.outdir.clean_stale` may remove it after a kill) and the umask's mode.
+    An error of the file system names the file under its final name.
     """
     out = check_out(out, force, what)
     try:
@@ -222,8 +224,11 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "-
         try:
             os.chmod(tmp, outdir.dir_mode())  # mkdtemp makes 0700, a plain mkdir does not
             outdir.write_marker(tmp, kind)
-            yield tmp
-            outdir.write_marker(tmp, kind)
+            try:
+                yield tmp
+                outdir.write_marker(tmp, kind)
+            except OSError as exc:
+                raise named(exc, _final_name(exc.filename, tmp, out)) from exc
             _swap_in(tmp, out, what)
             outdir.record_dir(out)
         except BaseException:
@@ -231,6 +236,16 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "-
             raise
     finally:
         outdir.forget(out)
+
+
+def _final_name(name, tmp: Path, out: Path) -> Path:
+    """The path ``name`` (in ``tmp``) will have in ``out``; ``out`` if it names none."""
+    if not name:
+        return out
+    try:
+        return out / Path(os.fspath(name)).relative_to(tmp)
+    except ValueError:
+        return Path(os.fspath(name))
 
 
 def _written_first(out: Path, what: str = "--out") -> ConfigError:
@@ -272,12 +287,27 @@ def _swap_in(tmp: Path, out: Path, what: str = "--out") -> None:
 def write_run_files(
     d: Path, result: Result, fmt: str = "parquet", extra_meta=None, command: str = ""
 ) -> None:
-    """Write the three files of a run into an existing directory ``d``."""
-    write_timeseries(d / "timeseries.parquet", result, fmt)
-    (d / "config.toml").write_text(dumps_toml(result.config.to_dict()))
+    """Write the files of a run into an existing directory ``d``; an error names the file."""
+    with naming(d / "timeseries.parquet"):
+        write_timeseries(d / "timeseries.parquet", result, fmt)
+    with naming(d / "config.toml"):
+        (d / "config.toml").write_text(dumps_toml(result.config.to_dict()))
     meta = run_meta(result, extra_meta, command)
-    (d / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
-    (d / "metrics.json").write_text(metrics_json(result))
+    with naming(d / "meta.json"):
+        (d / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+    with naming(d / "metrics.json"):
+        (d / "metrics.json").write_text(metrics_json(result))
+
+
+@contextmanager
+def naming(path: Path):
+    """Make an ``OSError`` of the block name ``path`` if it names no file."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename:
+            raise
+        raise named(exc, path) from exc
 
 
 def write_run(

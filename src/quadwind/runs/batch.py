@@ -315,7 +315,7 @@ def write_batch(out, cfg: Config, res: BatchResult, force: bool = False, command
 
     from ..config import dumps_toml
     from ..fingerprint import code_fingerprint
-    from ..output import MODEL_FAMILIES, atomic_dir, version, write_run_files
+    from ..output import MODEL_FAMILIES, atomic_dir, naming, version, write_run_files
     from ..sim import config_hash
 
     statuses = [str(s) for s in res.metrics.get("status", [])]
@@ -337,9 +337,12 @@ def write_batch(out, cfg: Config, res: BatchResult, force: bool = False, command
         "rerun": f"quadwind batch config.toml --runs {res.n_runs} --seed {res.seed}",
     }
     with atomic_dir(out, force) as tmp:
-        pq.write_table(res.table(), tmp / "runs.parquet")
-        (tmp / "config.toml").write_text(dumps_toml(cfg.to_dict()))
-        (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+        with naming(tmp / "runs.parquet"):  # a full disk names the file
+            pq.write_table(res.table(), tmp / "runs.parquet")
+        with naming(tmp / "config.toml"):
+            (tmp / "config.toml").write_text(dumps_toml(cfg.to_dict()))
+        with naming(tmp / "meta.json"):
+            (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
         if res.timeseries is not None:
             ts = tmp / "timeseries"
             ts.mkdir()
