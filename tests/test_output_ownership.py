@@ -254,6 +254,18 @@ def test_plot_of_a_reproduction_redraws_only_its_own_figures(fake_reproduce, tmp
     assert (mine / "figures" / "fig4_path.png").read_bytes() == b"my own figure"
 
 
+def test_animate_force_never_writes_through_a_symlinked_still(tmp_path):
+    from quadwind.report.animate import SIGNATURE
+    from quadwind.runs.look import check_animation_target
+
+    kept = tmp_path / "talk" / "flight-frame.png"  # an earlier animation's still, kept
+    kept.parent.mkdir()
+    kept.write_bytes(f"PNG {SIGNATURE}".encode())
+    (tmp_path / "flight-frame.png").symlink_to(kept)
+    with pytest.raises(ConfigError, match="flight-frame.png is a symlink"):
+        check_animation_target(tmp_path / "flight.gif", force=True)
+
+
 # --------------------------------------------------------------------------------------
 # a full disk: nothing truncated under its final name, and the error names the file
 
