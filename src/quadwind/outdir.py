@@ -421,12 +421,14 @@ def check_write(path: Path) -> None:
         )
 
 
-def owned(root: Path, rel: str) -> bool:
-    """Whether ``root/rel`` is a file quadwind wrote, as its marker or journal record it."""
+def owned(root: Path, rel: str, files: dict | None = None) -> bool:
+    """Whether ``root/rel`` is a file quadwind wrote, as its marker or journal record it
+    (``files``: what :func:`_claims` said of ``root``, when asked for many files)."""
     root = Path(root)
     if not safe_rel(rel) or _on_the_way(root, rel) is not None:
         return False
-    files, _ = _claims(root, marker_data(root) or {})
+    if files is None:
+        files, _ = _claims(root, marker_data(root) or {})
     return _matching(root / rel, files.get(rel, ())) is not None
 
 
@@ -452,8 +454,9 @@ def record_dir(path: Path) -> None:
 
 def remove_ours(root: Path, rels) -> None:
     """Delete those of ``rels`` that are provably ours (each checked now); keep the rest."""
+    files, _ = _claims(Path(root), marker_data(root) or {})  # once: a sweep has many chunks
     for rel in rels:
-        if owned(root, rel):
+        if owned(root, rel, files):
             (Path(root) / rel).unlink(missing_ok=True)
 
 
