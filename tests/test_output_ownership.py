@@ -65,6 +65,8 @@ def fake_reproduce(monkeypatch):
     calls = {"flights": 0, "figures": []}
 
     class Spec:
+        run_id = "r1"
+
         def config(self):
             return None
 
@@ -204,6 +206,33 @@ def test_reproduce_force_never_writes_through_a_figures_symlink(fake_reproduce, 
     assert fake_reproduce.calls["flights"] == 0  # refused before any flight
     assert (pics / "fig4_path.png").read_bytes() == b"my own figure"
     assert sorted(p.name for p in pics.iterdir()) == ["fig4_path.png"]
+
+
+def test_reproduce_refuses_a_users_file_in_a_run_folder_before_any_flight(
+    fake_reproduce, tmp_path, capsys
+):
+    out = tmp_path / "R"
+    assert fake_reproduce(out) == 0
+    (out / "runs" / "r1" / "notes.txt").write_text("the user's")
+    capsys.readouterr()
+    assert fake_reproduce(out, "--force") == 2
+    assert "(notes.txt)" in capsys.readouterr().err
+    assert fake_reproduce.calls["flights"] == 1  # the first reproduction's only
+    assert (out / "runs" / "r1" / "notes.txt").read_text() == "the user's"
+
+
+def test_sweep_never_writes_through_a_results_symlink(tmp_path):
+    from quadwind.runs.sweep import load_study
+    from quadwind.runs.sweep.execute import _prepare_dir
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    d = tmp_path / "S"
+    d.mkdir()
+    (d / "results").symlink_to(elsewhere)
+    with pytest.raises(ConfigError, match="results is a symlink"):
+        _prepare_dir(d, load_study("mass-dispersion", quick=True), True, 8)
+    assert list(elsewhere.iterdir()) == [] and not (d / "study.json").exists()
 
 
 def test_a_users_figure_in_an_interrupted_reproduction_is_never_adopted(

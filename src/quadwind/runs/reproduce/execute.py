@@ -159,6 +159,11 @@ def reproduce(out, quick=False, seed=1, jobs=0, force=False, progress=True) -> d
     out, foreign, old = outdir.open_dir(out, "reproduce", force, ours=_ours, subdirs=SUBDIRS)
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
+    # a run's folder is replaced whole when its run is flown again: one holding a user's
+    # file is refused now, not after the flights
+    for s in specs:
+        if (runs_dir / s.run_id).is_dir():
+            outdir.check_owned(runs_dir / s.run_id, True)
     jobs = jobs or (os.cpu_count() or 1)
     bar = Progress(len(specs), "runs", enabled=progress)
 
