@@ -161,6 +161,20 @@ def test_run_force_never_replaces_a_file_the_marker_only_claims(how, tmp_path, c
         assert "records no content hashes" in err
 
 
+def test_reproduce_force_over_a_marker_without_hashes_replaces_nothing(
+    fake_reproduce, tmp_path, capsys
+):
+    out = tmp_path / "R"
+    assert fake_reproduce(out) == 0
+    edit_marker(out, hashes=None)  # as an older quadwind wrote it: names only
+    (out / "REPORT.md").write_text("my edited report")
+    capsys.readouterr()
+    assert fake_reproduce(out, "--force") == 2
+    err = capsys.readouterr().err
+    assert "REPORT.md" in err and "records no content hashes" in err, err
+    assert (out / "REPORT.md").read_text() == "my edited report"
+
+
 def test_a_legacy_looking_meta_json_does_not_make_a_folder_ours(tmp_path, capsys):
     out = tmp_path / "R"
     out.mkdir()

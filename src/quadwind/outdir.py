@@ -809,10 +809,16 @@ def open_dir(
     # --force writes beside a user's files, never over them
     clash = sorted(rel for rel in foreign if ours is not None and ours(rel))
     if clash:
+        them = "it" if len(clash) == 1 else "them"
+        if old and not isinstance(old.get("hashes"), dict):
+            raise ConfigError(
+                f"{what} {out}: holds {names(clash)}, which quadwind would overwrite, and its "
+                "marker, of an older quadwind, records no content hashes to tell quadwind's "
+                f"files from a user's; move {them} first"
+            )
         raise ConfigError(
             f"{what} {out}: holds {names(clash)}, which quadwind did not write (or which was "
-            f"changed since) and would overwrite; move {'it' if len(clash) == 1 else 'them'} "
-            "first"
+            f"changed since) and would overwrite; move {them} first"
         )
     out.mkdir(parents=True, exist_ok=True)
     clean_stale(out)  # the half-written files of a killed run (write_atomic's .tmp-PID-*)
