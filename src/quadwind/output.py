@@ -190,25 +190,10 @@ def run_meta(result, extra: dict | None = None, command: str = "") -> dict:
     return meta
 
 
-def write_atomic(path: Path, write) -> Path:
-    """Call ``write(tmp)`` on a hidden sibling of ``path``, then rename it into place.
-
-    A reader never sees a half-written file: it sees the old one or the new one.  The
-    hidden name (a dot-file) is also skipped by Parquet dataset readers.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
-def write_text_atomic(path: Path, text: str) -> Path:
-    """:func:`write_atomic` for a text file."""
-    return write_atomic(path, lambda p: p.write_text(text))
+# in outdir (below report and output, which both write atomically); kept here by name
+named = outdir.named
+write_atomic = outdir.write_atomic
+write_text_atomic = outdir.write_text_atomic
 
 
 def check_out(out: Path, force: bool = False, what: str = "--out") -> Path:
@@ -232,6 +217,7 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "-
 
     The temporary sibling is removed on every failure path; it carries our marker (so
     :func:`quadwind.outdir.clean_stale` may remove it after a kill) and the umask's mode.
+    An error of the file system names the file under its final name.
     """
     out = check_out(out, force, what)
     try:
@@ -241,14 +227,28 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "-
         try:
             os.chmod(tmp, outdir.dir_mode())  # mkdtemp makes 0700, a plain mkdir does not
             outdir.write_marker(tmp, kind)
-            yield tmp
-            outdir.write_marker(tmp, kind)
+            try:
+                yield tmp
+                outdir.write_marker(tmp, kind)
+            except OSError as exc:
+                raise named(exc, _final_name(exc.filename, tmp, out)) from exc
             _swap_in(tmp, out, what)
+            outdir.record_dir(out)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     finally:
         outdir.forget(out)
+
+
+def _final_name(name, tmp: Path, out: Path) -> Path:
+    """The path ``name`` (in ``tmp``) will have in ``out``; ``out`` if it names none."""
+    if not name:
+        return out
+    try:
+        return out / Path(os.fspath(name)).relative_to(tmp)
+    except ValueError:
+        return Path(os.fspath(name))
 
 
 def _written_first(out: Path, what: str = "--out") -> ConfigError:
@@ -279,6 +279,8 @@ def _swap_in(tmp: Path, out: Path, what: str = "--out") -> None:
     # writer filled since (it was absent or empty when checked) is theirs
     if not outdir.unchanged(out):
         raise _written_first(out, what)
+    # a file the user added since the start check is not deleted with the old folder
+    outdir.check_wholly_ours(out, "--force" if what.startswith("--") else "force=True", what)
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     os.replace(out, old)
     os.replace(tmp, out)
@@ -288,12 +290,27 @@ def _swap_in(tmp: Path, out: Path, what: str = "--out") -> None:
 def write_run_files(
     d: Path, result, fmt: str = "parquet", extra_meta=None, command: str = ""
 ) -> None:
-    """Write the three files of a run into an existing directory ``d``."""
-    write_timeseries(d / "timeseries.parquet", result, fmt)
-    (d / "config.toml").write_text(dumps_toml(result.config.to_dict()))
+    """Write the files of a run into an existing directory ``d``; an error names the file."""
+    with naming(d / "timeseries.parquet"):
+        write_timeseries(d / "timeseries.parquet", result, fmt)
+    with naming(d / "config.toml"):
+        (d / "config.toml").write_text(dumps_toml(result.config.to_dict()))
     meta = run_meta(result, extra_meta, command)
-    (d / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
-    (d / "metrics.json").write_text(metrics_json(result))
+    with naming(d / "meta.json"):
+        (d / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+    with naming(d / "metrics.json"):
+        (d / "metrics.json").write_text(metrics_json(result))
+
+
+@contextmanager
+def naming(path: Path):
+    """Make an ``OSError`` of the block name ``path`` if it names no file."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename:
+            raise
+        raise named(exc, path) from exc
 
 
 def write_run(
