@@ -1,7 +1,7 @@
-"""Issue 13, outputs: no data loss, no silent overwrite, nothing left behind.
+"""Outputs: no data loss, no silent overwrite, nothing left behind.
 
-Each test reproduces one item of the issue (the number in its name) and fails on the code
-before the fix: files we did not write are deleted or overwritten, a race loses a result, a
+Each test reproduces a way output was once lost and fails on the code before its fix: files
+we did not write are deleted or overwritten, a race loses a result, a
 kill leaves a directory that cannot resume, a bad target fails after the flight with a
 traceback, temporary folders stay behind.
 """
@@ -37,7 +37,7 @@ def hover_result():
 
 
 # --------------------------------------------------------------------------------------
-# 1, 3: reproduce keeps the user's files and resumes after a kill
+# reproduce keeps the user's files and resumes after a kill
 
 
 @pytest.fixture(scope="module")
@@ -56,12 +56,12 @@ def forced_repro(tmp_path_factory):
     return d, refused, code
 
 
-def test_1_reproduce_refuses_a_foreign_directory_without_force(forced_repro, capsys):
+def test_reproduce_refuses_a_foreign_directory_without_force(forced_repro, capsys):
     d, refused, _ = forced_repro
     assert refused == 2
 
 
-def test_1_reproduce_with_force_never_deletes_files_it_did_not_write(forced_repro):
+def test_reproduce_with_force_never_deletes_files_it_did_not_write(forced_repro):
     d, _, code = forced_repro
     assert code == 0
     assert (d / "figures" / "mine.png").read_bytes() == b"user data"
@@ -72,7 +72,7 @@ def test_1_reproduce_with_force_never_deletes_files_it_did_not_write(forced_repr
     assert "figures/mine.png" not in marker["files"] and "REPORT.md" in marker["files"]
 
 
-def test_3_reproduce_resumes_after_a_kill_between_the_two_reports(forced_repro, capsys):
+def test_reproduce_resumes_after_a_kill_between_the_two_reports(forced_repro, capsys):
     d, _, _ = forced_repro
     # the state a kill after REPORT.md leaves: REPORT.html missing, marker not finished
     (d / "REPORT.html").unlink()
@@ -88,7 +88,7 @@ def test_3_reproduce_resumes_after_a_kill_between_the_two_reports(forced_repro, 
     assert main(["reproduce", "--quick", "--no-progress", "--out", str(d)]) == 2
 
 
-def test_1_reproduce_force_never_overwrites_a_users_file_of_the_same_name(tmp_path, capsys):
+def test_reproduce_force_never_overwrites_a_users_file_of_the_same_name(tmp_path, capsys):
     d = tmp_path / "D"
     d.mkdir()
     (d / "REPORT.md").write_text("my own report")
@@ -99,10 +99,10 @@ def test_1_reproduce_force_never_overwrites_a_users_file_of_the_same_name(tmp_pa
 
 
 # --------------------------------------------------------------------------------------
-# 2: two runs into one --out
+# two runs into one --out
 
 
-def test_2_a_directory_that_appeared_during_the_flight_is_not_replaced(tmp_path, hover_result):
+def test_a_directory_that_appeared_during_the_flight_is_not_replaced(tmp_path, hover_result):
     out = tmp_path / "D"
     # the second command's start check, while D did not exist yet (as in its own process)
     check_out(out)
@@ -119,7 +119,7 @@ def test_2_a_directory_that_appeared_during_the_flight_is_not_replaced(tmp_path,
     assert not leftovers(tmp_path, "D")
 
 
-def test_2_two_threads_racing_for_one_out_one_wins_one_gets_a_clear_error(tmp_path):
+def test_two_threads_racing_for_one_out_one_wins_one_gets_a_clear_error(tmp_path):
     out = tmp_path / "D"
     barrier = threading.Barrier(2)
     results = {}
@@ -145,7 +145,7 @@ def test_2_two_threads_racing_for_one_out_one_wins_one_gets_a_clear_error(tmp_pa
     assert not leftovers(tmp_path, "D")
 
 
-def test_2_a_writer_that_checked_an_absent_out_never_replaces_what_another_wrote(
+def test_a_writer_that_checked_an_absent_out_never_replaces_what_another_wrote(
     tmp_path, monkeypatch
 ):
     # the interleaving that made the test above fail once in a full run: the late writer
@@ -190,7 +190,7 @@ def test_2_a_writer_that_checked_an_absent_out_never_replaces_what_another_wrote
     assert not leftovers(tmp_path, "D")
 
 
-def test_2_two_processes_into_one_out(tmp_path):
+def test_two_processes_into_one_out(tmp_path):
     out = tmp_path / "D"
     cmd = [sys.executable, "-m", "quadwind", "run", "hover", "--set"]
     cmd += ["simulation.duration=1", "--out", str(out), "--quiet"]
@@ -203,10 +203,10 @@ def test_2_two_processes_into_one_out(tmp_path):
 
 
 # --------------------------------------------------------------------------------------
-# 4: sweep
+# sweep
 
 
-def test_4_sweep_refuses_a_foreign_directory_and_a_file(tmp_path, capsys):
+def test_sweep_refuses_a_foreign_directory_and_a_file(tmp_path, capsys):
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "thesis.tex").write_text("do not touch")
@@ -220,7 +220,7 @@ def test_4_sweep_refuses_a_foreign_directory_and_a_file(tmp_path, capsys):
     assert "Traceback" not in err
 
 
-def test_4_sweep_force_into_a_foreign_directory_deletes_nothing_of_the_user(tmp_path):
+def test_sweep_force_into_a_foreign_directory_deletes_nothing_of_the_user(tmp_path):
     from quadwind.runs.sweep import load_study
     from quadwind.runs.sweep.execute import _prepare_dir
 
@@ -246,7 +246,7 @@ def test_4_sweep_force_into_a_foreign_directory_deletes_nothing_of_the_user(tmp_
 
 
 @pytest.mark.parametrize("name", ["figures/sweep_wind_speed.png", "figures/heatmap_success.svg"])
-def test_4_sweep_force_never_overwrites_a_users_figure(name, tmp_path, capsys):
+def test_sweep_force_never_overwrites_a_users_figure(name, tmp_path, capsys):
     d = tmp_path / "mine"
     (d / "figures").mkdir(parents=True)
     (d / name).write_text("mine")
@@ -285,13 +285,13 @@ def test_a_file_named_like_ours_is_ours_only_if_quadwind_wrote_it(tmp_path):
 
 
 # --------------------------------------------------------------------------------------
-# 6: dangerous and unwritable targets, refused before the flight
+# dangerous and unwritable targets, refused before the flight
 
 
 @pytest.mark.parametrize(
     "target", [".", "..", "/", "~", "CWD_PARENT", "UNDER_FILE", "DANGLING", "LONG", "READONLY"]
 )
-def test_6_bad_targets_are_refused_before_the_flight(target, tmp_path, monkeypatch, capsys):
+def test_bad_targets_are_refused_before_the_flight(target, tmp_path, monkeypatch, capsys):
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)
@@ -329,7 +329,7 @@ def test_6_bad_targets_are_refused_before_the_flight(target, tmp_path, monkeypat
     assert sorted(p.name for p in work.rglob("*")) == before
 
 
-def test_6_stale_temp_folders_of_killed_runs_are_removed(tmp_path, hover_result):
+def test_stale_temp_folders_of_killed_runs_are_removed(tmp_path, hover_result):
     out = tmp_path / "D"
     # a killed run's temp folder: a dead PID and our marker
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -349,7 +349,7 @@ def test_6_stale_temp_folders_of_killed_runs_are_removed(tmp_path, hover_result)
     assert foreign.exists()
 
 
-def test_6_a_failure_after_the_flight_leaves_no_temp_folder(tmp_path, monkeypatch, capsys):
+def test_a_failure_after_the_flight_leaves_no_temp_folder(tmp_path, monkeypatch, capsys):
     out = tmp_path / "D"
 
     def fail(path, *a, **k):
@@ -364,11 +364,11 @@ def test_6_a_failure_after_the_flight_leaves_no_temp_folder(tmp_path, monkeypatc
 
 
 # --------------------------------------------------------------------------------------
-# 7: sweep with a bad scheduler writes nothing
+# sweep with a bad scheduler writes nothing
 
 
 @pytest.mark.parametrize("scheduler", ["tcp://127.0.0.1:1", "notaurl"])
-def test_7_bad_scheduler_writes_nothing(scheduler, tmp_path, capsys):
+def test_bad_scheduler_writes_nothing(scheduler, tmp_path, capsys):
     out = tmp_path / "S"
     code = main(
         ["sweep", "mass-dispersion", "--quick", "--scheduler", scheduler, "--out", str(out)]
@@ -379,10 +379,10 @@ def test_7_bad_scheduler_writes_nothing(scheduler, tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------------------
-# 8: umask, symlinked --out
+# umask, symlinked --out
 
 
-def test_8_output_folders_follow_the_umask(tmp_path, hover_result):
+def test_output_folders_follow_the_umask(tmp_path, hover_result):
     old = os.umask(0o022)
     try:
         write_run(tmp_path / "D", hover_result)
@@ -391,7 +391,7 @@ def test_8_output_folders_follow_the_umask(tmp_path, hover_result):
     assert (tmp_path / "D").stat().st_mode & 0o777 == 0o755
 
 
-def test_8_symlinked_out_with_force_leaves_nothing_behind(tmp_path, hover_result):
+def test_symlinked_out_with_force_leaves_nothing_behind(tmp_path, hover_result):
     real = tmp_path / "real"
     write_run(real, hover_result)
     link = tmp_path / "link"
@@ -401,7 +401,7 @@ def test_8_symlinked_out_with_force_leaves_nothing_behind(tmp_path, hover_result
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
 
 
-def test_8_run_force_never_replaces_a_foreign_directory(tmp_path, capsys):
+def test_run_force_never_replaces_a_foreign_directory(tmp_path, capsys):
     out = tmp_path / "D"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
@@ -417,10 +417,10 @@ def test_8_run_force_never_replaces_a_foreign_directory(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------------------
-# 13, 14: the atomic writers
+# the atomic writers
 
 
-def test_13_write_atomic_keeps_the_old_file_when_the_writer_fails_halfway(tmp_path):
+def test_write_atomic_keeps_the_old_file_when_the_writer_fails_halfway(tmp_path):
     path = tmp_path / "metrics.csv"
     path.write_text("old complete content\n")
 
@@ -434,7 +434,7 @@ def test_13_write_atomic_keeps_the_old_file_when_the_writer_fails_halfway(tmp_pa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.csv"]
 
 
-def test_14_atomic_dir_removes_its_temp_folder_when_the_block_fails(tmp_path):
+def test_atomic_dir_removes_its_temp_folder_when_the_block_fails(tmp_path):
     out = tmp_path / "D"
     with pytest.raises(RuntimeError):
         with atomic_dir(out) as tmp:
