@@ -278,9 +278,28 @@ def compile_guard(fn, args=None):
     with open(path.with_name(f".{path.stem}.lock"), "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            yield
+            with _cache_named(path.parent):
+                yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+@contextmanager
+def _cache_named(where: Path):
+    """An OS error of numba writing its cache while compiling names the cache.
+
+    numba writes the machine code it compiled into ``__pycache__`` beside the generated
+    module; a full disk or a file-size limit there surfaced as "File too large" or "No space
+    left on device" with no file named.
+    """
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is not None:
+            raise
+        raise OSError(
+            exc.errno, exc.strerror or str(exc), f"numba's cache {where / '__pycache__'}"
+        ) from exc
 
 
 # once per model combination (controller, path, wind, turbulence, vehicle, events), and then

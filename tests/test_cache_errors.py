@@ -1,0 +1,32 @@
+"""A full disk while numba writes its cache (a first compile) names the cache, in one line."""
+
+import os
+import subprocess
+import sys
+
+CHILD = r"""
+import resource, sys
+from quadwind.cli import main
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[1]), int(sys.argv[1])))
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def test_a_file_size_limit_while_numba_writes_its_cache_names_the_cache(tmp_path):
+    cache = tmp_path / "cache"
+    env = dict(os.environ, QUADWIND_CACHE_DIR=str(cache), QUADWIND_SERVER="off")
+    # the wind sampler of a fresh cache compiles in seconds; its machine code is larger than
+    # 16 kB, so numba's write of it fails (CPython ignores SIGXFSZ: the write gets EFBIG)
+    argv = ["wind", "paper-s1", "--duration", "1", "--no-figure", "--out", str(tmp_path / "w")]
+    p = subprocess.run(
+        [sys.executable, "-c", CHILD, str(16 * 1024), *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    err = p.stderr.strip().splitlines()[-1]
+    assert p.returncode == 1, p.stderr[-2000:]
+    assert err.startswith("quadwind: error: numba's cache ") and "__pycache__" in err, err
+    assert str(cache) in err and "too large" in err.lower(), err
+    assert not (tmp_path / "w").exists()
