@@ -176,7 +176,7 @@ def test_a_full_disk_while_the_database_is_made_leaves_no_half_made_database(
     assert code == 1, err
     assert err.count("\n") == 0 and f"{out / 'optuna.db'}: cannot write the tuning study" in err
     assert "SELECT" not in err and "INSERT" not in err and "CREATE" not in err, err
-    assert sorted(f.name for f in out.iterdir()) == ["tune.json"]
+    assert sorted(f.name for f in out.iterdir()) == [".quadwind.json", "tune.json"]
     # the resume starts the study afresh: nothing half-made is trusted
     assert _tune(out, objective, "--trials", "2", "--resume") == 0, capsys.readouterr().err
     meta = json.loads((out / "tune.json").read_text())
@@ -287,3 +287,33 @@ def test_bounds_that_are_not_a_list_are_refused_in_one_line(tmp_path, capsys, fl
     assert _tune(out, str(f)) == 2
     _one_line(capsys, "tune.space.Kp", "allowed: [low, high, 'log' | 'linear']")
     assert not out.exists()
+
+
+def test_a_resume_never_replaces_a_file_the_tune_did_not_write(
+    tmp_path, objective, flights, capsys
+):
+    out = tmp_path / "t"
+    assert _tune(out, objective, "--trials", "2") == 0, capsys.readouterr().err
+    capsys.readouterr()
+    mine = 'base = "paper-s1"  # my own notes, not the tune\'s\n'
+    (out / "best.toml").write_text(mine)
+    assert _tune(out, objective, "--trials", "3", "--resume") == 2
+    _one_line(capsys, "best.toml", "was not written by this tune")
+    assert (out / "best.toml").read_text() == mine
+    # the tune's own files, unchanged, are replaced by a resume as before
+    (out / "best.toml").unlink()
+    assert _tune(out, objective, "--trials", "3", "--resume") == 0, capsys.readouterr().err
+    assert "base" in (out / "best.toml").read_text()
+
+
+def test_a_resume_of_a_folder_without_a_marker_replaces_none_of_its_files(
+    tmp_path, objective, flights, capsys
+):
+    out = tmp_path / "t"
+    assert _tune(out, objective, "--trials", "2") == 0, capsys.readouterr().err
+    capsys.readouterr()
+    (out / ".quadwind.json").unlink(missing_ok=True)  # as an older quadwind left it
+    before = (out / "trials.csv").read_bytes()
+    assert _tune(out, objective, "--trials", "3", "--resume") == 2
+    _one_line(capsys, "was not written by this tune")
+    assert (out / "trials.csv").read_bytes() == before

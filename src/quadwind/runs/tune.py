@@ -488,6 +488,7 @@ def tune(base: Config, spec: TuneSpec, out, resume: bool = False, progress=None,
 
 
 def _tune(base: Config, spec: TuneSpec, out: Path, resume: bool, progress, command: str):
+    from .. import outdir
     from ..output import write_text_atomic
 
     marker = out / "tune.json"
@@ -507,14 +508,18 @@ def _tune(base: Config, spec: TuneSpec, out: Path, resume: bool, progress, comma
             raise ConfigError(f"--resume: {out} was tuned with other settings ({was})")
         if (out / DB).exists():
             _open_study(out, None)  # a corrupt database: refused before tune.json changes
+        _refuse_foreign_outputs(out)
         meta.update(spec=spec.to_json(), status="running")
         write_text_atomic(marker, json.dumps(meta, indent=1, default=float) + "\n")
+        outdir.add_files(out, ["tune.json"])
     else:
         if any(out.iterdir()):  # a tune that started here since the check above
             raise ConfigError(
                 f"--out {out}: exists and is not empty; give a new folder, or --resume to continue"
             )
         write_text_atomic(marker, json.dumps({"spec": spec.to_json(), "status": "running"}) + "\n")
+        outdir.write_marker(out, "tune", files={})
+        outdir.add_files(out, ["tune.json"])
     t0 = time.perf_counter()
     optuna = require("optuna", "tune")
     sqlalchemy = require("sqlalchemy", "tune")
@@ -533,7 +538,32 @@ def _tune(base: Config, spec: TuneSpec, out: Path, resume: bool, progress, comma
     summary["wall_time"] = time.perf_counter() - t0
     meta = {"spec": spec.to_json(), "status": "done", **summary}
     write_text_atomic(marker, json.dumps(meta, indent=1, default=float) + "\n")
+    outdir.add_files(out, [n for n in _OUTPUTS if (out / n).is_file()])
     return summary
+
+
+#: the files a tune writes and a resume replaces (optuna.db it only adds to, through Optuna)
+_OUTPUTS = ("tune.json", "best.toml", "trials.csv", "history.png")
+
+
+def _refuse_foreign_outputs(out: Path) -> None:
+    """Refuse a resume that would replace a file of ``out`` that this tune did not write.
+
+    A file is the tune's if the folder's marker records it with the size and hash it has
+    (:mod:`quadwind.outdir`); a folder without a marker (an older quadwind's) proves none.
+    """
+    from .. import outdir
+
+    present = [n for n in _OUTPUTS[1:] if (out / n).exists() or (out / n).is_symlink()]
+    if outdir.marker_data(out) is None:
+        foreign = present
+    else:
+        foreign = [n for n in present if n in set(outdir.survey(out).foreign)]
+    if foreign:
+        raise ConfigError(
+            f"--resume: {out / foreign[0]} was not written by this tune, or changed since "
+            f"(of {', '.join(foreign)}); move it away to resume, or tune into a new folder"
+        )
 
 
 @contextlib.contextmanager
