@@ -48,7 +48,7 @@ for name, (scen, sets) in flights.items():
         out[name] = {"error": f"{type(exc).__name__}: {exc}"[:200]}
         continue
     np.savez(f"{out_dir}/{len(out)}.npz", **data)
-    out[name] = {"file": f"{out_dir}/{len(out)}.npz", "status": res.status}
+    out[name] = {"file": f"{out_dir}/{len(out)}.npz", "status": res.status.state}
 for name, (scen, sets) in winds.items():
     try:
         from quadwind.runs.wind import wind_columns, wind_record
