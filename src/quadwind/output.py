@@ -2,6 +2,10 @@
 
 A run directory is written into a temporary sibling and renamed into place at the end,
 so a failure never leaves a half-written directory behind.
+
+The functions take a :class:`quadwind.sim.Result` (its data: ``config``, ``columns``,
+``data``, ``status``) without importing ``quadwind.sim``: this module sits below it, and
+``Result.save`` calls it.
 """
 
 from __future__ import annotations
@@ -19,8 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from . import outdir
-from .config import ConfigError, dumps_toml
-from .sim import Result, config_hash
+from .config import ConfigError, config_hash, dumps_toml
 
 
 def version() -> str:
@@ -101,7 +104,7 @@ def _batch(schema, data):
 RUN_FORMATS = ("parquet", "csv")
 
 
-def write_timeseries(path: Path, result: Result, fmt: str = "parquet") -> Path:
+def write_timeseries(path: Path, result, fmt: str = "parquet") -> Path:
     """Write the logged columns; units go into the Parquet schema (or a CSV sidecar).
 
     Parquet is written in row groups of :data:`ROW_GROUP` rows, so a long run needs no
@@ -136,7 +139,7 @@ def write_parquet(path: Path, names, data, extra_meta, units, docs) -> None:
 MODEL_FAMILIES = ("controller", "trajectory", "wind", "turbulence", "vehicle")
 
 
-def metrics_json(result: Result) -> str:
+def metrics_json(result) -> str:
     """``metrics.json`` of a run: its metrics with their units (docs/metrics.md)."""
     from .metrics import METRIC_UNITS
 
@@ -155,7 +158,7 @@ def metrics_json(result: Result) -> str:
     return json.dumps(doc, indent=1) + "\n"
 
 
-def run_meta(result: Result, extra: dict | None = None, command: str = "") -> dict:
+def run_meta(result, extra: dict | None = None, command: str = "") -> dict:
     import numba
 
     cfg = result.config
@@ -190,25 +193,10 @@ def run_meta(result: Result, extra: dict | None = None, command: str = "") -> di
     return meta
 
 
-def write_atomic(path: Path, write) -> Path:
-    """Call ``write(tmp)`` on a hidden sibling of ``path``, then rename it into place.
-
-    A reader never sees a half-written file: it sees the old one or the new one.  The
-    hidden name (a dot-file) is also skipped by Parquet dataset readers.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
-def write_text_atomic(path: Path, text: str) -> Path:
-    """:func:`write_atomic` for a text file."""
-    return write_atomic(path, lambda p: p.write_text(text))
+# in outdir (below report and output, which both write atomically); kept here by name
+named = outdir.named
+write_atomic = outdir.write_atomic
+write_text_atomic = outdir.write_text_atomic
 
 
 def check_out(out: Path, force: bool = False, what: str = "--out") -> Path:
@@ -232,6 +220,7 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "-
 
     The temporary sibling is removed on every failure path; it carries our marker (so
     :func:`quadwind.outdir.clean_stale` may remove it after a kill) and the umask's mode.
+    An error of the file system names the file under its final name.
     """
     out = check_out(out, force, what)
     try:
@@ -241,14 +230,28 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "-
         try:
             os.chmod(tmp, outdir.dir_mode())  # mkdtemp makes 0700, a plain mkdir does not
             outdir.write_marker(tmp, kind)
-            yield tmp
-            outdir.write_marker(tmp, kind)
+            try:
+                yield tmp
+                outdir.write_marker(tmp, kind)
+            except OSError as exc:
+                raise named(exc, _final_name(exc.filename, tmp, out)) from exc
             _swap_in(tmp, out, what)
+            outdir.record_dir(out)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     finally:
         outdir.forget(out)
+
+
+def _final_name(name, tmp: Path, out: Path) -> Path:
+    """The path ``name`` (in ``tmp``) will have in ``out``; ``out`` if it names none."""
+    if not name:
+        return out
+    try:
+        return out / Path(os.fspath(name)).relative_to(tmp)
+    except ValueError:
+        return Path(os.fspath(name))
 
 
 def _written_first(out: Path, what: str = "--out") -> ConfigError:
@@ -279,6 +282,8 @@ def _swap_in(tmp: Path, out: Path, what: str = "--out") -> None:
     # writer filled since (it was absent or empty when checked) is theirs
     if not outdir.unchanged(out):
         raise _written_first(out, what)
+    # a file the user added since the start check is not deleted with the old folder
+    outdir.check_wholly_ours(out, "--force" if what.startswith("--") else "force=True", what)
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     os.replace(out, old)
     os.replace(tmp, out)
@@ -286,19 +291,34 @@ def _swap_in(tmp: Path, out: Path, what: str = "--out") -> None:
 
 
 def write_run_files(
-    d: Path, result: Result, fmt: str = "parquet", extra_meta=None, command: str = ""
+    d: Path, result, fmt: str = "parquet", extra_meta=None, command: str = ""
 ) -> None:
-    """Write the three files of a run into an existing directory ``d``."""
-    write_timeseries(d / "timeseries.parquet", result, fmt)
-    (d / "config.toml").write_text(dumps_toml(result.config.to_dict()))
+    """Write the files of a run into an existing directory ``d``; an error names the file."""
+    with naming(d / "timeseries.parquet"):
+        write_timeseries(d / "timeseries.parquet", result, fmt)
+    with naming(d / "config.toml"):
+        (d / "config.toml").write_text(dumps_toml(result.config.to_dict()))
     meta = run_meta(result, extra_meta, command)
-    (d / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
-    (d / "metrics.json").write_text(metrics_json(result))
+    with naming(d / "meta.json"):
+        (d / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+    with naming(d / "metrics.json"):
+        (d / "metrics.json").write_text(metrics_json(result))
+
+
+@contextmanager
+def naming(path: Path):
+    """Make an ``OSError`` of the block name ``path`` if it names no file."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename:
+            raise
+        raise named(exc, path) from exc
 
 
 def write_run(
     out: Path,
-    result: Result,
+    result,
     fmt: str = "parquet",
     force: bool = False,
     command: str = "",
