@@ -630,6 +630,17 @@ def test_a_caller_in_another_network_namespace_runs_the_command_itself(server, t
     assert len(server.served()) == before
 
 
+def test_a_caller_with_ld_preload_runs_the_command_itself(server, tmp_path):
+    # the variable reached the server's child, the library did not: the exec maps it
+    before = len(server.served())
+    preload = dict(server.env, LD_PRELOAD="libm.so.6")
+    p = quadwind("scenario", "list", env=preload, cwd=tmp_path)
+    assert p.returncode == 0 and "paper-s1 " in p.stdout, p.stderr
+    assert len(server.served()) == before
+    for name in ("LD_LIBRARY_PATH", "LD_AUDIT", "GLIBC_TUNABLES", "MALLOC_ARENA_MAX"):
+        assert srv.key(dict(server.env, **{name: "1"})) != srv.key(server.env), name
+
+
 def test_a_caller_that_claims_the_servers_identity_is_still_refused(server, tmp_path):
     # the identity a caller sends is its word; the kernel's account of its process decides
     capsh = _tool("capsh")

@@ -20,8 +20,11 @@ When a command is *not* handed over, the script runs it itself, as without a ser
   files) and where it lives, the interpreter, the library folders on ``sys.path`` and the
   compiled libraries, the control group, and the ``NUMBA_*``, ``PYTHON*``, ``QUADWIND_*``
   and thread-count (``OMP_*``, ``OPENBLAS_*``, ``MKL_*``) variables, which numba and the
-  BLAS read once when they are imported.  Editing a file of the package therefore sends the
-  next command past the old server, which notices within seconds and stops;
+  BLAS read once when they are imported, and those the dynamic linker and the C library
+  read when the process starts (``LD_*``: ``LD_PRELOAD``, ``LD_LIBRARY_PATH``,
+  ``LD_AUDIT``; ``GLIBC_TUNABLES``, ``MALLOC_*``), which a fork would carry without their
+  effect.  Editing a file of the package therefore sends the next command past the old
+  server, which notices within seconds and stops;
 - a file the server has loaded changed since (a dependency's module edited in place, say
   pyarrow's ``parquet/core.py``, or a compiled library replaced): the server compares every
   file of its ``sys.modules`` and every file mapped into it with what it was when loaded
@@ -68,9 +71,20 @@ from pathlib import Path
 
 from ..fingerprint import PACKAGE, digest
 
-# settings numba, the BLAS and Python read once, when they start: a server started under
-# others must not run the command
-_ENV_PREFIXES = ("NUMBA_", "PYTHON", "QUADWIND_", "OMP_", "OPENBLAS_", "MKL_")
+# settings numba, the BLAS, Python, the dynamic linker and the C library read once, when
+# they start (a library LD_PRELOAD names is mapped by the exec, not by a fork that has the
+# variable): a server started under others must not run the command
+_ENV_PREFIXES = (
+    "NUMBA_",
+    "PYTHON",
+    "QUADWIND_",
+    "OMP_",
+    "OPENBLAS_",
+    "MKL_",
+    "LD_",
+    "GLIBC_TUNABLES",
+    "MALLOC_",
+)
 _ENV_IGNORED = ("QUADWIND_SERVE_DIR", "QUADWIND_SERVER", "QUADWIND_TRACEBACK")
 _LIBRARIES = ("numpy", "numba", "llvmlite", "pyarrow")
 RELAYED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
