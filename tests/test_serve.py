@@ -630,6 +630,32 @@ def test_a_caller_in_another_network_namespace_runs_the_command_itself(server, t
     assert len(server.served()) == before
 
 
+# how the kernel schedules and treats the caller: a fork has the server's, and the child
+# kept it (ionice -c3: the command's "none: prio 0"; chrt -i: policy 0)
+@pytest.mark.parametrize(
+    "wrapper",
+    [["ionice", "-c3"], ["chrt", "-i", "0"], ["choom", "-n", "1000", "--"], ["setarch", "-R"]],
+    ids=["ionice", "chrt", "choom", "setarch"],
+)
+def test_a_caller_scheduled_otherwise_than_the_server_runs_the_command_itself(
+    server, tmp_path, wrapper
+):
+    tool = shutil.which(wrapper[0])
+    if tool is None:
+        pytest.skip(f"{wrapper[0]} is not installed")
+    before = len(server.served())
+    p = subprocess.run(
+        [tool, *wrapper[1:], sys.executable, "-m", "quadwind", "scenario", "list"],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0 and "paper-s1 " in p.stdout, p.stderr
+    assert len(server.served()) == before
+
+
 def test_a_caller_with_ld_preload_runs_the_command_itself(server, tmp_path):
     # the variable reached the server's child, the library did not: the exec maps it
     before = len(server.served())
@@ -639,6 +665,28 @@ def test_a_caller_with_ld_preload_runs_the_command_itself(server, tmp_path):
     assert len(server.served()) == before
     for name in ("LD_LIBRARY_PATH", "LD_AUDIT", "GLIBC_TUNABLES", "MALLOC_ARENA_MAX"):
         assert srv.key(dict(server.env, **{name: "1"})) != srv.key(server.env), name
+
+
+def test_a_served_command_has_the_callers_nice_value_and_resource_limits(server, tmp_path, reaper):
+    import resource
+
+    _, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    soft = min(hard, 700) if hard != resource.RLIM_INFINITY else 700
+
+    def lowered():
+        os.nice(10)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+
+    p, child = _long_batch(server, tmp_path, reaper, preexec_fn=lowered)
+    try:
+        nice = int(Path(f"/proc/{child}/stat").read_text().rsplit(")", 1)[1].split()[16])
+        limits = Path(f"/proc/{child}/limits").read_text()
+    finally:
+        p.kill()
+        p.wait()
+    assert nice == os.getpriority(os.PRIO_PROCESS, 0) + 10
+    (line,) = [ln for ln in limits.splitlines() if ln.startswith("Max open files")]
+    assert line.split()[3] == str(soft), line
 
 
 def test_a_caller_that_claims_the_servers_identity_is_still_refused(server, tmp_path):
@@ -707,7 +755,8 @@ def test_the_kernels_account_of_a_peer_of_the_same_identity_matches(monkeypatch,
         monkeypatch.setattr(server, "SO_PEERPIDFD", None)
     ours, theirs = socket.socketpair()
     with ours, theirs:
-        assert srv.differs(srv.identity(), server._peer(ours)) is None
+        own = {**srv.identity(), **server.conduct(os.getpid())}
+        assert srv.differs(own, server._peer(ours)) is None
 
 
 def test_where_the_kernel_names_no_peer_a_caller_is_still_served(monkeypatch, tmp_path):

@@ -33,11 +33,15 @@ When a command is *not* handed over, the script runs it itself, as without a ser
 - the caller's process may do other things than the server's: the server compares what
   the kernel says of the caller's process (its pid from ``SO_PEERCRED``, then
   ``/proc/PID``) with its own: user and group ids, groups, capability sets, no_new_privs
-  and seccomp state, namespaces, control groups, root folder and security label.  A child
-  of the server has the server's, so a caller under ``capsh --drop``, ``setpriv``,
-  ``unshare`` or ``chroot`` would have written, owned files or reached the network as
-  the server; it runs the command itself.  (Linux; elsewhere the folder's mode and the
-  user are the guards);
+  and seccomp state, namespaces, control groups, root folder and security label, and how
+  the kernel schedules and treats it: scheduling policy and real-time priority, I/O
+  priority, ``oom_score_adj`` and personality.  A child of the server has the server's,
+  so a caller under ``capsh --drop``, ``setpriv``, ``unshare`` or ``chroot`` would have
+  written, owned files or reached the network as the server, and one under ``ionice
+  -c3``, ``chrt -i 0``, ``choom -n 1000`` or ``setarch -R`` would have run with the
+  server's priorities and address layout; it runs the command itself.  (The nice value,
+  CPU affinity, resource limits and umask the child takes from the script instead.)
+  (Linux; elsewhere the folder's mode and the user are the guards);
 - a terminal stream is set to stop background writers (``stty tostop``), or a standard
   stream is closed;
 - ``QUADWIND_SERVER=off`` is set, or the command is ``serve`` itself.

@@ -38,6 +38,9 @@ N_FDS = 4  # stdin, stdout, stderr, the working directory
 SO_PEERPIDFD = getattr(socket, "SO_PEERPIDFD", None)
 if SO_PEERPIDFD is None and platform.machine() in ("x86_64", "i686", "aarch64", "riscv64"):
     SO_PEERPIDFD = 77
+# ioprio_get's number: its own on x86, the generic table's where the architecture uses it
+IOPRIO_GET = {"x86_64": 252, "i686": 290, "aarch64": 31, "riscv64": 31}.get(platform.machine())
+IOPRIO_WHO_PROCESS = 1
 
 
 def _stamp(path: str) -> tuple | None:
@@ -98,6 +101,41 @@ class Imported:
         return None
 
 
+def _ioprio(pid: int) -> str:
+    if IOPRIO_GET is None:  # an architecture whose number is not known here: not compared
+        return ""
+    import ctypes  # numba's import has loaded it: no cost in the server
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    got = libc.syscall(IOPRIO_GET, IOPRIO_WHO_PROCESS, pid)
+    return str(got) if got >= 0 else f"unreadable: {os.strerror(ctypes.get_errno())}"
+
+
+def conduct(pid: int) -> dict[str, str]:
+    """How the kernel schedules process ``pid`` and treats it, beyond what it may do.
+
+    Its scheduling policy (with the reset-on-fork flag) and real-time priority (``chrt``),
+    I/O priority (``ionice``), ``oom_score_adj`` (``choom``) and personality (``setarch``:
+    address randomisation, the 32-bit layout).  A fork has the server's, which the child
+    does not change; a caller whose differ runs the command itself.  (The nice value,
+    CPU affinity, resource limits and umask the child takes from the script:
+    :func:`_adopt`.)
+    """
+    found = {}
+    try:
+        found["sched"] = f"{os.sched_getscheduler(pid)} {os.sched_getparam(pid).sched_priority}"
+    except OSError as exc:
+        found["sched"] = f"unreadable: {exc.strerror}"
+    found["ioprio"] = _ioprio(pid)
+    for name in ("oom_score_adj", "personality"):
+        try:
+            with open(f"/proc/{pid}/{name}") as f:
+                found[name] = f.read().strip()
+        except OSError as exc:
+            found[name] = f"unreadable: {exc.strerror}"
+    return found
+
+
 def _peer(conn: socket.socket) -> dict | None:
     """The identity of the process at the other end of ``conn``, as the kernel tells it.
 
@@ -113,7 +151,7 @@ def _peer(conn: socket.socket) -> dict | None:
         pidfd = -1
     try:
         start = _started(pid)
-        found = identity(pid)
+        found = {**identity(pid), **conduct(pid)}
         # the peer may have ended and its pid gone to another process: what was read is
         # the peer's only if the peer is still there
         if pidfd >= 0:
@@ -436,8 +474,9 @@ def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
     ``(0, "")``.
 
     A caller the kernel lets do other things than the server (another user or group, other
-    capabilities, namespaces, control group, seccomp filter, root folder or label) is
-    declined: a served command would have the server's powers instead of the caller's.
+    capabilities, namespaces, control group, seccomp filter, root folder or label), or
+    schedules or treats otherwise (:func:`conduct`), is declined: a served command would
+    have the server's powers and priorities instead of the caller's.
 
     ``others``: the connections of the children still running, which the new child closes:
     a copy there kept a script whose child ended without a status line (its adoption
@@ -456,8 +495,11 @@ def _answer(conn: socket.socket, srv: socket.socket, others=()) -> tuple:
             return 0, ""
         own = identity()
         # not Linux: no /proc, no SO_PEERCRED, nothing to compare (the user is the guard)
-        theirs = _peer(conn) if hasattr(socket, "SO_PEERCRED") else own
-        other = differs(own, request.get("identity")) or differs(own, theirs)
+        if hasattr(socket, "SO_PEERCRED"):
+            kernel, theirs = {**own, **conduct(os.getpid())}, _peer(conn)
+        else:
+            kernel = theirs = own
+        other = differs(own, request.get("identity")) or differs(kernel, theirs)
         if other:
             conn.sendall(b"declined\n")
             return "declined", other
