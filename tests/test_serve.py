@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import shlex
 import shutil
 import signal
@@ -687,6 +688,40 @@ def test_a_served_command_has_the_callers_nice_value_and_resource_limits(server,
     assert nice == os.getpriority(os.PRIO_PROCESS, 0) + 10
     (line,) = [ln for ln in limits.splitlines() if ln.startswith("Max open files")]
     assert line.split()[3] == str(soft), line
+
+
+_LANDLOCKED = """\
+import ctypes, os, struct, sys
+libc = ctypes.CDLL(None, use_errno=True)
+# writes of files and folders handled, none allowed; CAP_SYS_ADMIN instead of no_new_privs
+# (which the server would see)
+attr = struct.pack("QQQ", (1 << 1) | (1 << 7) | (1 << 8), 0, 0)
+fd = libc.syscall(444, ctypes.create_string_buffer(attr), len(attr), 0)
+if fd < 0 or libc.syscall(446, fd, 0) != 0:
+    sys.exit(77)
+os.execv(sys.executable, [sys.executable, "-m", "quadwind", *sys.argv[1:]])
+"""
+
+
+def test_a_caller_that_landlock_confines_runs_the_command_itself(server, tmp_path):
+    # Landlock leaves no trace in /proc; the server's child wrote where it forbade writes
+    if os.geteuid() != 0 or platform.machine() not in ("x86_64", "aarch64", "riscv64"):
+        pytest.skip("Landlock without no_new_privs needs root here (syscall 444/446)")
+    wrapper = tmp_path / "landlocked.py"
+    wrapper.write_text(_LANDLOCKED)
+    before = len(server.served())
+    p = subprocess.run(
+        [sys.executable, str(wrapper), "run", "paper-s1", *TINY, "--out", "out"],
+        env=server.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    if p.returncode == 77:
+        pytest.skip("this kernel has no Landlock")
+    assert len(server.served()) == before, p.stderr
+    assert p.returncode != 0 and not (tmp_path / "out").exists(), p.stderr
 
 
 def test_a_caller_that_claims_the_servers_identity_is_still_refused(server, tmp_path):

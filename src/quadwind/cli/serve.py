@@ -41,7 +41,12 @@ When a command is *not* handed over, the script runs it itself, as without a ser
   -c3``, ``chrt -i 0``, ``choom -n 1000`` or ``setarch -R`` would have run with the
   server's priorities and address layout; it runs the command itself.  (The nice value,
   CPU affinity, resource limits and umask the child takes from the script instead.)
-  (Linux; elsewhere the folder's mode and the user are the guards);
+  Landlock leaves no trace in ``/proc``; but a process it confines may not inspect one
+  outside its domain, so the script, when it cannot read the server's ``/proc/PID/ns``,
+  runs the command itself.  That check is the script's: a program of the user's own that
+  talks to the socket from inside a Landlock domain is not held by it (Landlock of Linux
+  6.18 does not govern connecting to a named socket).  (Linux; elsewhere the folder's
+  mode and the user are the guards);
 - a terminal stream is set to stop background writers (``stty tostop``), or a standard
   stream is closed;
 - ``QUADWIND_SERVER=off`` is set, or the command is ``serve`` itself.
@@ -164,6 +169,31 @@ def same_user(s: socket.socket) -> bool:
         return True
     _, uid, _ = struct.unpack("3i", s.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))
     return uid == os.getuid()
+
+
+def reaches(s: socket.socket) -> bool:
+    """Whether this process may look into the process at the other end of ``s``.
+
+    A process that Landlock confines (``landlock_restrict_self``) leaves no trace of it in
+    ``/proc``, but the kernel forbids it to inspect a process outside its domain: the
+    server's namespaces are then unreadable to it, and the server would run its command
+    without the confinement.  Also False where the server's pid is not known here (another
+    pid namespace); True without ``SO_PEERCRED`` or ``/proc`` (nothing to ask).
+    """
+    if not hasattr(socket, "SO_PEERCRED"):
+        return True
+    pid = struct.unpack("3i", s.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))[0]
+    if pid <= 0:
+        return False
+    try:
+        os.readlink(f"/proc/{pid}/ns/mnt")  # a ptrace read check, as Landlock's
+    except OSError:
+        try:  # no /proc here (a container without it): nothing known either way
+            os.readlink("/proc/self/ns/mnt")
+        except OSError:
+            return True
+        return False
+    return True
 
 
 # the lines of /proc/PID/status that say what a process may do
@@ -391,6 +421,13 @@ def forward(argv: list[str]) -> int | None:
     except OSError:
         return None
     if s is None:
+        return None
+    try:
+        confined = not reaches(s)
+    except OSError:
+        confined = True
+    if confined:  # the server's child would not be
+        s.close()
         return None
     try:
         cwd = os.open(".", os.O_RDONLY)  # by descriptor: a deleted or unreachable one too
