@@ -14,9 +14,11 @@ True
 
 import importlib
 
-from .fingerprint import refresh_numba_cache
+from .fingerprint import point_numba_cache, refresh_numba_cache
 from .version import __version__
 
+# before numba is imported: it reads NUMBA_CACHE_DIR once
+point_numba_cache()
 # before any kernel module is imported: numba would otherwise load machine code compiled
 # from an older version of a function that a cached kernel calls or inlines
 refresh_numba_cache()

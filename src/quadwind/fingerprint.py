@@ -231,6 +231,56 @@ def cache_root() -> Path:
     return Path(base) / "quadwind"
 
 
+def _writable(folder: str) -> bool:
+    """Whether a file can be made in ``folder``, or in the folder that would hold it."""
+    while not os.path.isdir(folder):
+        parent = os.path.dirname(folder)
+        if parent == folder:
+            return False
+        folder = parent
+    return os.access(folder, os.W_OK | os.X_OK)
+
+
+def numba_cache_folder(source_dir) -> Path:
+    """The folder numba keeps the machine code of the jitted functions of ``source_dir`` in.
+
+    numba's own order of places (``numba.core.caching``'s locators, not public API): the
+    folder ``NUMBA_CACHE_DIR`` names, else the source folder's ``__pycache__`` if numba can
+    write there, else the user's cache (``$XDG_CACHE_HOME/numba``, ``~/.cache/numba``); the
+    shared two keep a folder's files under its name and the SHA-1 of its path.
+    """
+    source_dir = os.path.abspath(source_dir)
+    hashed = hashlib.sha1(source_dir.encode()).hexdigest()  # numba's name, not a secret
+    sub = f"{os.path.basename(source_dir)}_{hashed}"
+    if os.environ.get("NUMBA_CACHE_DIR") and _writable(os.environ["NUMBA_CACHE_DIR"]):
+        return Path(os.environ["NUMBA_CACHE_DIR"], sub)
+    in_tree = os.path.join(source_dir, "__pycache__")
+    if _writable(in_tree):
+        return Path(in_tree)
+    return Path(os.getenv("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "numba", sub)
+
+
+def point_numba_cache() -> None:
+    """Cache numba's machine code of the package under ``QUADWIND_CACHE_DIR`` when the
+    package's own folders are read-only (a root-owned ``site-packages``, a container).
+
+    numba caches beside the source, else in the user's cache; with neither writable (a
+    read-only install and an unwritable home) every jitted function of the package failed
+    with "cannot cache function ...: no locator available", though quadwind's own cache
+    folder was writable.  Sets ``NUMBA_CACHE_DIR`` to ``QUADWIND_CACHE_DIR/numba``, before
+    numba is imported; a ``NUMBA_CACHE_DIR`` of the user's is left as it is.  Without
+    ``QUADWIND_CACHE_DIR`` nothing is set: numba then goes to the user's cache by itself
+    (``~/.cache/numba``, beside :func:`cache_root`'s ``~/.cache/quadwind``), and a
+    ``NUMBA_CACHE_DIR`` set here would move :func:`cache_root`, which follows it.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR") or not os.environ.get("QUADWIND_CACHE_DIR"):
+        return
+    kernels = os.path.join(os.path.dirname(os.path.abspath(__file__)), "kernels")
+    if _writable(os.path.join(kernels, "__pycache__")):
+        return
+    os.environ["NUMBA_CACHE_DIR"] = os.path.join(os.environ["QUADWIND_CACHE_DIR"], "numba")
+
+
 def _numba_version() -> str:
     """numba's version, read from its files: ``import quadwind`` imports neither numba (0.2 s)
     nor ``importlib.metadata`` (0.05 s), so that the script can hand a command to a server
@@ -252,14 +302,18 @@ def refresh_numba_cache() -> None:
 
     A file's cache is stale when its own code or that of a jitted package file it imports
     (at any depth: numba inlines across files) changed (:func:`dependency_digest`); the
-    stamp beside the kernels records each file's digest, and only stale files' caches go.
-    A new numba drops them all.  Best effort: a read-only install (where numba caches
-    elsewhere or not at all) is left alone.
+    stamp beside the kernels' machine code records each file's digest, and only stale
+    files' caches go, wherever numba keeps them (:func:`numba_cache_folder`: beside the
+    sources, in ``NUMBA_CACHE_DIR`` or in the user's cache).  A new numba drops them all.
+    Best effort: a cache folder nobody may write is left alone.
     """
     try:
         graph = _graph(PACKAGE)
         now = {rel: dependency_digest([rel]) for rel, (_c, jitted, _i) in graph.items() if jitted}
-        stamp = PACKAGE / "kernels" / "__pycache__" / STAMP
+        # where numba caches this package's code: its __pycache__, or elsewhere for a
+        # read-only install or a NUMBA_CACHE_DIR (what it compiled there goes stale too)
+        source = Path(os.path.dirname(os.path.abspath(__file__)))
+        stamp = numba_cache_folder(source / "kernels") / STAMP
         try:
             before = json.loads(stamp.read_text())
         except (OSError, ValueError):
@@ -271,11 +325,11 @@ def refresh_numba_cache() -> None:
             return
         for rel, key in now.items():
             if files.get(rel) != key:
-                src = PACKAGE / rel
+                src = source / rel
                 for pat in ("*.nbi", "*.nbc"):
-                    for f in (src.parent / "__pycache__").glob(f"{src.stem}.{pat}"):
+                    for f in numba_cache_folder(src.parent).glob(f"{src.stem}.{pat}"):
                         f.unlink(missing_ok=True)
-        stamp.parent.mkdir(exist_ok=True)
+        stamp.parent.mkdir(parents=True, exist_ok=True)
         tmp = stamp.with_name(f".{STAMP}.{os.getpid()}.tmp")
         tmp.write_text(json.dumps({"numba": _numba_version(), "files": now}, sort_keys=True))
         os.replace(tmp, stamp)
