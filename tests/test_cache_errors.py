@@ -30,3 +30,35 @@ def test_a_file_size_limit_while_numba_writes_its_cache_names_the_cache(tmp_path
     assert err.startswith("quadwind: error: numba's cache ") and "__pycache__" in err, err
     assert str(cache) in err and "too large" in err.lower(), err
     assert not (tmp_path / "w").exists()
+
+
+def test_a_file_size_limit_names_the_numba_cache_dir_numba_writes_into(tmp_path):
+    # with NUMBA_CACHE_DIR set (by the user, or by quadwind for a read-only install) the
+    # machine code goes there, not beside the generated module the message named
+    cache, numba_dir = tmp_path / "cache", tmp_path / "numba"
+    env = dict(
+        os.environ,
+        QUADWIND_CACHE_DIR=str(tmp_path / "warm"),
+        NUMBA_CACHE_DIR=str(numba_dir),
+        QUADWIND_SERVER="off",
+    )
+    argv = ["wind", "paper-s1", "--duration", "1", "--no-figure", "--out", str(tmp_path / "w")]
+    # the package's own functions cached there first: then the generated module's, in the
+    # folder of another QUADWIND_CACHE_DIR, is the one that meets the limit
+    first = subprocess.run(
+        [sys.executable, "-m", "quadwind", *argv], capture_output=True, env=env, timeout=600
+    )
+    assert first.returncode == 0, first.stderr
+    env["QUADWIND_CACHE_DIR"] = str(cache)
+    argv[-1] = str(tmp_path / "w2")
+    p = subprocess.run(
+        [sys.executable, "-c", CHILD, str(16 * 1024), *argv],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    err = p.stderr.strip().splitlines()[-1]
+    assert p.returncode == 1, p.stderr[-2000:]
+    assert err.startswith(f"quadwind: error: numba's cache {numba_dir}/combinations_"), err
+    assert "too large" in err.lower(), err

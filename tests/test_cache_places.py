@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -90,3 +91,24 @@ def test_stale_machine_code_in_numba_cache_dir_is_dropped(tmp_path):
     assert '"kernels/quat.py"' in (kernels / "quadwind-code.stamp").read_text()
     # the folder is the one numba itself uses
     assert p.stdout.strip() == str(kernels)
+
+
+def test_pruned_kernels_lose_their_machine_code_in_numba_cache_dir(tmp_path, monkeypatch):
+    from quadwind import dispatch
+
+    root = tmp_path / "numba"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(root))
+    d = tmp_path / "combinations"
+    d.mkdir()
+    (d / "flight_old.py").write_text("# an obsolete generated kernel\n")
+    used = d / ".flight_old.used"
+    used.touch()
+    long_ago = time.time() - (dispatch.PRUNE_AFTER_DAYS + 1) * 86400
+    os.utime(used, (long_ago, long_ago))
+    machine = _shared_folder(root, d)
+    machine.mkdir(parents=True)
+    code = machine / "flight_old.step-10.py311.nbc"
+    code.write_bytes(b"\0" * 64)
+    dispatch._prune(d)
+    assert not (d / "flight_old.py").exists()
+    assert not code.exists()

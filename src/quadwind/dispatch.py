@@ -33,7 +33,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from . import numba_private
-from .fingerprint import cache_root, dependency_digest, module_file
+from .fingerprint import cache_root, dependency_digest, module_file, numba_cache_folder
 
 FLIGHT_FAMILIES = ("controller", "trajectory", "wind", "turbulence")
 _ROLES = {
@@ -150,8 +150,11 @@ def _prune(d: Path) -> None:
             if used.stat().st_mtime < old:
                 stem = used.name[1:-5]
                 (d / f"{stem}.py").unlink(missing_ok=True)
-                for f in (d / "__pycache__").glob(f"{stem}.*"):
-                    f.unlink(missing_ok=True)
+                # numba's machine code: beside the module, or in NUMBA_CACHE_DIR (which
+                # a read-only install sets: fingerprint.point_numba_cache)
+                for machine in {d / "__pycache__", numba_cache_folder(d)}:
+                    for f in machine.glob(f"{stem}.*"):
+                        f.unlink(missing_ok=True)
                 used.unlink(missing_ok=True)
         for legacy in d.parent.iterdir():
             if legacy.is_dir() and legacy != d and legacy.stat().st_mtime < old:
@@ -278,7 +281,7 @@ def compile_guard(fn, args=None):
     with open(path.with_name(f".{path.stem}.lock"), "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            with _cache_named(path.parent):
+            with _cache_named(numba_cache_folder(path.parent)):
                 yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
@@ -288,18 +291,16 @@ def compile_guard(fn, args=None):
 def _cache_named(where: Path):
     """An OS error of numba writing its cache while compiling names the cache.
 
-    numba writes the machine code it compiled into ``__pycache__`` beside the generated
-    module; a full disk or a file-size limit there surfaced as "File too large" or "No space
-    left on device" with no file named.
+    numba writes the machine code it compiled into ``where`` (``__pycache__`` beside the
+    generated module, or a folder of ``NUMBA_CACHE_DIR``); a full disk or a file-size limit
+    there surfaced as "File too large" or "No space left on device" with no file named.
     """
     try:
         yield
     except OSError as exc:
         if exc.filename is not None:
             raise
-        raise OSError(
-            exc.errno, exc.strerror or str(exc), f"numba's cache {where / '__pycache__'}"
-        ) from exc
+        raise OSError(exc.errno, exc.strerror or str(exc), f"numba's cache {where}") from exc
 
 
 # once per model combination (controller, path, wind, turbulence, vehicle, events), and then
