@@ -644,6 +644,20 @@ def test_a_caller_scheduled_otherwise_than_the_server_runs_the_command_itself(
     tool = shutil.which(wrapper[0])
     if tool is None:
         pytest.skip(f"{wrapper[0]} is not installed")
+    probe = (
+        "import os, shutil, subprocess\n"
+        "io = shutil.which('ionice')\n"
+        "print(os.sched_getscheduler(0), os.sched_getparam(0),\n"
+        "      open('/proc/self/personality').read(), open('/proc/self/oom_score_adj').read(),\n"
+        "      io and subprocess.run([io, '-p', str(os.getpid())], capture_output=True).stdout)\n"
+    )
+    plain, wrapped = (
+        subprocess.run([*w, sys.executable, "-c", probe], capture_output=True, text=True)
+        for w in ([], [tool, *wrapper[1:]])
+    )
+    assert plain.returncode == wrapped.returncode == 0, (plain.stderr, wrapped.stderr)
+    if plain.stdout == wrapped.stdout:
+        pytest.skip(f"{shlex.join(wrapper)} changes nothing here (the tests run so already)")
     before = len(server.served())
     p = subprocess.run(
         [tool, *wrapper[1:], sys.executable, "-m", "quadwind", "scenario", "list"],
