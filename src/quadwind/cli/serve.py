@@ -44,9 +44,10 @@ When a command is *not* handed over, the script runs it itself, as without a ser
   Landlock leaves no trace in ``/proc``; but a process it confines may not inspect one
   outside its domain, so the script, when it cannot read the server's ``/proc/PID/ns``,
   runs the command itself.  That check is the script's: a program of the user's own that
-  talks to the socket from inside a Landlock domain is not held by it (Landlock of Linux
-  6.18 does not govern connecting to a named socket).  (Linux; elsewhere the folder's
-  mode and the user are the guards);
+  talks to the socket from inside a Landlock domain is not held by it (connecting to a
+  named socket is none of the rights Landlock handles, ABI 7 of Linux 6.18, so the domain
+  cannot forbid it either).  (Linux; elsewhere the folder's mode and the user are the
+  guards);
 - a terminal stream is set to stop background writers (``stty tostop``), or a standard
   stream is closed;
 - ``QUADWIND_SERVER=off`` is set, or the command is ``serve`` itself.
