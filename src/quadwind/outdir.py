@@ -29,10 +29,12 @@ Rules (docs/config.md, "Output directories"):
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
 import re
+import secrets
 import shutil
 import stat
 import threading
@@ -284,9 +286,44 @@ def write_marker(path: Path, kind: str, files=None, dirs=None, **extra) -> None:
         "dirs": dict(sorted((dirs or {}).items())),
         **extra,
     }
-    tmp = path / f".tmp-{os.getpid()}-{MARKER}"
-    tmp.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, path / MARKER)
+    target = path / MARKER
+    tmp = fresh_temp(target)
+    try:
+        tmp.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+        refuse_link(target)
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def fresh_temp(path: Path) -> Path:
+    """Create a new empty file beside ``path`` to write it under: return its path.
+
+    The name is ``.tmp-PID-TOKEN-NAME`` with a random token, and the file is created
+    exclusively without following a symlink (``O_CREAT | O_EXCL | O_NOFOLLOW``, another
+    token if the name is taken): an entry planted under a temporary name, a symlink above
+    all, is never opened, written through nor removed.  A writer that needs a path
+    (matplotlib, pyarrow) then opens this fresh regular file of ours.
+    """
+    path = Path(path)
+    for _ in range(64):
+        tmp = path.with_name(f".tmp-{os.getpid()}-{secrets.token_hex(4)}-{path.name}")
+        try:
+            fd = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY | _NOFOLLOW, 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return tmp
+    raise OSError(errno.EEXIST, "no free temporary name beside it", os.fspath(path))
+
+
+def refuse_link(path: Path) -> None:
+    """Refuse to rename a file onto ``path`` if ``path`` is a symlink (the user's)."""
+    if os.path.islink(path):
+        raise ConfigError(
+            f"{path}: is a symlink; quadwind never replaces one, so it was not written: "
+            "move it, and run the command again"
+        )
 
 
 def _extras(data: dict) -> dict:
@@ -898,7 +935,7 @@ def named(exc: OSError, path) -> OSError:
 
 
 def write_atomic(path: Path, write) -> Path:
-    """Call ``write(tmp)`` on a hidden sibling of ``path``, then rename it into place.
+    """Call ``write(tmp)`` on a fresh hidden sibling of ``path``, then rename it into place.
 
     A reader never sees a half-written file: it sees the old one or the new one (a full
     disk leaves nothing under the final name, and the error names it).  The hidden name (a
@@ -908,14 +945,21 @@ def write_atomic(path: Path, write) -> Path:
     """
     path = Path(path)
     check_write(path)
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    try:
+        tmp = fresh_temp(path)
+    except OSError as exc:
+        raise named(exc, path) from exc
     try:
         try:
             write(tmp)
         except OSError as exc:
             raise named(exc, path) from exc
+        refuse_link(path)
         record(path, tmp)
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:  # it names the temporary file, which the user never sees
+            raise named(exc, path) from exc
     finally:
         tmp.unlink(missing_ok=True)
     return path

@@ -281,7 +281,8 @@ def _swap_in(tmp: Path, out: Path, what: str = "--out") -> None:
         raise _written_first(out, what)
     # a file the user added since the start check is not deleted with the old folder
     outdir.check_wholly_ours(out, "--force" if what.startswith("--") else "force=True", what)
-    old = out.with_name(f".{out.name}.old-{os.getpid()}")
+    # a fresh empty folder of ours to rename onto: a name planted beside out is never taken
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-{os.getpid()}-", dir=out.parent))
     os.replace(out, old)
     os.replace(tmp, out)
     shutil.rmtree(old, ignore_errors=True)

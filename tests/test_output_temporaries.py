@@ -1,0 +1,114 @@
+"""Temporary files and leftovers: quadwind writes only entries it created, and cleans only its own.
+
+Each test plants what an adversarial pass (or a careless user) left in an output folder: a
+symlink under the name of quadwind's temporary file, a symlink at a final name, a file that
+merely looks like a leftover of quadwind's, a hard link as the journal, another command's
+output under ``--force``.  None needs a flight: the writers are called directly, and the
+commands that refuse do so before their flight.
+"""
+
+import os
+
+import pytest
+import test_output_ownership as ownership
+
+from quadwind import outdir
+from quadwind.config import ConfigError
+from quadwind.output import write_atomic, write_text_atomic
+
+fake_run, run_force = ownership.fake_run, ownership.run_force
+fake_reproduce = ownership.fake_reproduce  # the fixture: reproduce without its flights
+
+
+def dead_pid() -> int:
+    """A pid no process has now (the leftovers of a writer that died)."""
+    for pid in range(4_000_000, 4_100_000):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return pid
+        except PermissionError:
+            continue
+    pytest.skip("no free pid found")
+
+
+@pytest.fixture
+def victim(tmp_path):
+    v = tmp_path / "victim.txt"
+    v.write_text("VICTIM\n")
+    return v
+
+
+def plant(d, name, victim):
+    """Symlinks to ``victim`` under every temporary name this process used to take for ``name``."""
+    link = d / f".tmp-{os.getpid()}-{name}"
+    link.symlink_to(victim)
+    return link
+
+
+# --------------------------------------------------------------------------------------
+# a temporary file is always a fresh entry of quadwind's
+
+
+def test_a_symlink_planted_at_the_temporary_name_is_never_written_through(tmp_path, victim):
+    d = tmp_path / "R"
+    d.mkdir()
+    link = plant(d, "REPORT.md", victim)
+    write_text_atomic(d / "REPORT.md", "# report\n")
+    assert victim.read_text() == "VICTIM\n"
+    assert not (d / "REPORT.md").is_symlink() and (d / "REPORT.md").read_text() == "# report\n"
+    assert link.is_symlink()  # the user's link is not ours to remove
+
+
+def test_a_symlink_planted_at_the_markers_temporary_name_is_never_written_through(tmp_path, victim):
+    d = tmp_path / "R"
+    d.mkdir()
+    plant(d, outdir.MARKER, victim)
+    outdir.write_marker(d, "run", files={})
+    assert victim.read_text() == "VICTIM\n"
+    assert not (d / outdir.MARKER).is_symlink() and outdir.marker_data(d)["kind"] == "run"
+
+
+def test_a_taken_temporary_name_is_skipped_for_a_fresh_one(tmp_path, victim, monkeypatch):
+    tokens = iter(["aaaaaaaa", "aaaaaaaa", "bbbbbbbb"])
+    monkeypatch.setattr(outdir.secrets, "token_hex", lambda n: next(tokens))
+    d = tmp_path / "R"
+    d.mkdir()
+    (d / f".tmp-{os.getpid()}-aaaaaaaa-a.txt").symlink_to(victim)
+    write_text_atomic(d / "a.txt", "ours\n")
+    assert victim.read_text() == "VICTIM\n" and (d / "a.txt").read_text() == "ours\n"
+
+
+def test_a_symlink_at_the_final_name_is_refused_not_replaced(tmp_path, victim):
+    d = tmp_path / "R"
+    d.mkdir()
+    (d / "trials.csv").symlink_to(victim)
+    with pytest.raises(ConfigError, match=r"trials.csv: is a symlink"):
+        write_text_atomic(d / "trials.csv", "a,b\n")
+    assert (d / "trials.csv").is_symlink() and victim.read_text() == "VICTIM\n"
+    assert sorted(p.name for p in d.iterdir()) == ["trials.csv"]  # no temporary left
+
+
+def test_reproduce_force_never_writes_its_report_or_marker_through_planted_links(
+    fake_reproduce, tmp_path, victim
+):
+    out = tmp_path / "R"
+    assert fake_reproduce(out) == 0
+    plant(out, "REPORT.md", victim)
+    plant(out, outdir.MARKER, victim)
+    assert fake_reproduce(out, "--force") == 0
+    assert victim.read_text() == "VICTIM\n"
+    assert not (out / "REPORT.md").is_symlink() and outdir.marker_data(out) is not None
+
+
+def test_a_failed_write_names_the_final_file_not_the_temporary(tmp_path):
+    d = tmp_path / "R"
+    d.mkdir()
+
+    def write(tmp):  # written, then gone (the folder went away under the writer)
+        tmp.write_bytes(b"png")
+        tmp.unlink()
+
+    with pytest.raises(OSError) as exc:
+        write_atomic(d / "fig.png", write)
+    assert exc.value.filename == str(d / "fig.png"), exc.value
