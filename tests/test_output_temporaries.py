@@ -112,3 +112,17 @@ def test_a_failed_write_names_the_final_file_not_the_temporary(tmp_path):
     with pytest.raises(OSError) as exc:
         write_atomic(d / "fig.png", write)
     assert exc.value.filename == str(d / "fig.png"), exc.value
+
+
+# --------------------------------------------------------------------------------------
+# the journal is quadwind's own file, never a link to another
+
+
+def test_a_hard_linked_journal_is_refused_not_appended_to(tmp_path, victim):
+    d = fake_run(tmp_path / "R")
+    os.link(victim, d / outdir.JOURNAL)
+    with pytest.raises(ConfigError, match=r"\.quadwind\.journal: "):
+        with outdir.amend(d):
+            write_text_atomic(d / "fig.md", "x\n")
+    assert victim.read_text() == "VICTIM\n"
+    assert not (d / "fig.md").exists()

@@ -115,7 +115,7 @@ def _journal(root: Path) -> tuple[dict, dict]:
     dirs: dict[str, set] = {}
     j = Path(root) / JOURNAL
     try:
-        text = "" if j.is_symlink() else j.read_text(encoding="utf-8")
+        text = "" if journal_foreign(j) else j.read_text(encoding="utf-8")
     except (OSError, ValueError):
         return files, dirs
     for line in text.splitlines():
@@ -130,6 +130,23 @@ def _journal(root: Path) -> tuple[dict, dict]:
         elif safe_rel(e.get("d")) and isinstance(e.get("id"), str):
             dirs.setdefault(e["d"], set()).add(e["id"])
     return files, dirs
+
+
+def journal_foreign(j: Path) -> bool:
+    """Whether the journal ``j`` exists but cannot be one quadwind made: a symlink, not a
+    regular file, or a file with another name too (a hard link: appending would write there)."""
+    try:
+        st = os.lstat(j)
+    except OSError:
+        return False
+    return not stat.S_ISREG(st.st_mode) or st.st_nlink > 1
+
+
+def _refuse_journal(j: Path) -> None:
+    raise ConfigError(
+        f"{j}: is a hard link, a symlink or not a regular file, so not a journal quadwind "
+        "wrote; nothing was written through it: move it, and run the command again"
+    )
 
 
 def _claims(root: Path, data: dict) -> tuple[dict, dict]:
@@ -414,8 +431,17 @@ def _unregister(root: Path) -> None:
 
 def _append(root: Path, entry: dict) -> None:
     line = (json.dumps(entry) + "\n").encode()
-    fd = os.open(Path(root) / JOURNAL, os.O_WRONLY | os.O_CREAT | os.O_APPEND | _NOFOLLOW, 0o666)
+    j = Path(root) / JOURNAL
     try:
+        fd = os.open(j, os.O_WRONLY | os.O_CREAT | os.O_APPEND | _NOFOLLOW, 0o666)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:  # a symlink
+            _refuse_journal(j)
+        raise
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink > 1:
+            _refuse_journal(j)
         os.write(fd, line)  # one write per line with O_APPEND: threads do not interleave
     finally:
         os.close(fd)
@@ -506,6 +532,8 @@ def amend(path: Path):
     if marker_data(path) is None or _root_of(path / "x") is not None:
         yield
         return
+    if journal_foreign(path / JOURNAL):  # before the block writes: it would be written into
+        _refuse_journal(path / JOURNAL)
     _register(path)
     try:
         yield
