@@ -331,22 +331,28 @@ def test_bad_targets_are_refused_before_the_flight(target, tmp_path, monkeypatch
 
 def test_stale_temp_folders_of_killed_runs_are_removed(tmp_path, hover_result):
     out = tmp_path / "D"
-    # a killed run's temp folder: a dead PID and our marker
+    # a killed run's temp folder: a dead PID, our marker, and only files it records
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     stale = tmp_path / f".D.tmp-{dead.pid}-abcd1234"
     stale.mkdir()
-    (stale / ".quadwind.json").write_text('{"tool": "quadwind", "kind": "run", "files": []}')
     (stale / "timeseries.parquet").write_bytes(b"x" * 100)
+    outdir.write_marker(stale, "run")
     old = tmp_path / f".D.old-{dead.pid}"
     old.mkdir()
     (old / ".quadwind.json").write_text('{"tool": "quadwind", "kind": "run", "files": []}')
     # not ours (no marker): kept
     foreign = tmp_path / f".E.tmp-{dead.pid}-x"
     foreign.mkdir()
+    # marked, but holding a file its marker does not record (the user's, or a half-written
+    # one: nothing tells them apart): kept
+    unrecorded = tmp_path / f".F.tmp-{dead.pid}-abcd1234"
+    unrecorded.mkdir()
+    (unrecorded / ".quadwind.json").write_text('{"tool": "quadwind", "kind": "run", "files": []}')
+    (unrecorded / "timeseries.parquet").write_bytes(b"x" * 100)
     write_run(out, hover_result)
     assert not stale.exists() and not old.exists()
-    assert foreign.exists()
+    assert foreign.exists() and (unrecorded / "timeseries.parquet").exists()
 
 
 def test_a_failure_after_the_flight_leaves_no_temp_folder(tmp_path, monkeypatch, capsys):

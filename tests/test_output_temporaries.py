@@ -126,3 +126,47 @@ def test_a_hard_linked_journal_is_refused_not_appended_to(tmp_path, victim):
             write_text_atomic(d / "fig.md", "x\n")
     assert victim.read_text() == "VICTIM\n"
     assert not (d / "fig.md").exists()
+
+
+# --------------------------------------------------------------------------------------
+# what merely looks like a leftover of quadwind's is the user's
+
+
+def test_files_that_look_like_leftovers_are_never_deleted(tmp_path):
+    pid = dead_pid()
+    names = [f".thesis.old-{pid}", f".budget.tmp-{pid}-final.xlsx", f".tmp-{pid}-my-data.csv"]
+    for n in names:
+        (tmp_path / n).write_text("the user's")
+    fake_run(tmp_path / "new")  # a run written beside them cleans the parent's leftovers
+    assert all((tmp_path / n).read_text() == "the user's" for n in names)
+
+
+def test_a_marked_folder_that_looks_like_a_leftover_but_holds_a_users_file_is_kept(tmp_path):
+    pid = dead_pid()
+    old = fake_run(tmp_path / "base")
+    stale = tmp_path / f".myrun.old-{pid}"
+    old.rename(stale)
+    (stale / "NOTES.txt").write_text("notes")
+    fake_run(tmp_path / "new")
+    assert (stale / "NOTES.txt").read_text() == "notes"
+
+
+def test_a_killed_commands_folder_of_only_its_own_files_is_still_cleaned(tmp_path):
+    pid = dead_pid()
+    stale = tmp_path / f".new.old-{pid}"
+    fake_run(tmp_path / "base").rename(stale)
+    fake_run(tmp_path / "new")
+    assert not stale.exists()
+
+
+def test_open_dir_with_force_keeps_a_users_dot_files(tmp_path):
+    pid = dead_pid()
+    z = tmp_path / "Z"
+    z.mkdir()
+    (z / "notes.txt").write_text("mine")
+    (z / ".notes.old-2023").write_text("d")
+    (z / f".tmp-{pid}-my-data.csv").write_text("v")
+    outdir.open_dir(z, "sweep", True)
+    outdir.finish_dir(z, "sweep")
+    assert (z / ".notes.old-2023").read_text() == "d"
+    assert (z / f".tmp-{pid}-my-data.csv").read_text() == "v"

@@ -23,8 +23,12 @@ Rules (docs/config.md, "Output directories"):
   file is never adopted for its name.
 - A final rename never replaces a directory that appeared (or was replaced) after the
   start check: :func:`remember` notes what the check saw, :func:`unchanged` compares.
-- Temporary siblings carry the writer's PID and our marker; :func:`clean_stale` removes
-  those of dead writers.
+- A temporary file is created new for each write (:func:`fresh_temp`: a random name,
+  ``O_CREAT | O_EXCL | O_NOFOLLOW``), never opened through an entry that was there, and
+  the final rename never replaces a symlink at the final name.
+- A name proves nothing: :func:`clean_stale` removes a dead writer's temporary *folder*
+  only if everything in it is provably ours, and never a file, whatever its name (a
+  killed writer's hidden ``.tmp-PID-TOKEN-NAME`` is left; it is harmless).
 """
 
 from __future__ import annotations
@@ -54,7 +58,8 @@ JOURNAL = ".quadwind.journal"
 _OWN = frozenset({MARKER, JOURNAL})
 # the longest suffix quadwind appends to a name for its temporary siblings
 _TMP_EXTRA = len(".tmp-4194304-xxxxxxxx.") + 1
-_STALE = re.compile(r"^\..+\.(tmp|old)-(\d+)(-.*)?$|^\.tmp-(\d+)-.+$")
+# the temporary folders of atomic_dir and its replacement: .NAME.tmp-PID-*, .NAME.old-PID-*
+_STALE = re.compile(r"^\..+\.(tmp|old)-(\d+)(-.*)?$")
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 
 
@@ -762,11 +767,14 @@ def _alive(pid: int) -> bool:
 
 
 def clean_stale(parent: Path) -> list[Path]:
-    """Remove our temporary siblings (``.NAME.tmp-PID-*``, ``.NAME.old-PID``, ``.tmp-PID-*``)
-    in ``parent`` whose writer is dead; return what was removed.
+    """Remove the temporary folders (``.NAME.tmp-PID-*``, ``.NAME.old-PID-*``) a dead writer
+    left in ``parent``; return what was removed.
 
-    A directory is removed only if it carries our marker; a file only if it has our name
-    pattern (a file quadwind was writing atomically).
+    A folder is removed only if it carries our marker and every entry in it is provably
+    ours (:func:`survey`): a user's folder named like one, or one the user put a file
+    into, is kept.  A file is never removed, whatever its name: a name like quadwind's
+    proves nothing (a user's ``.thesis.old-2023``), and a killed writer's hidden
+    ``.tmp-PID-TOKEN-NAME`` is harmless where it is.
     """
     removed = []
     try:
@@ -777,18 +785,12 @@ def clean_stale(parent: Path) -> list[Path]:
         m = _STALE.match(p.name)
         if not m:
             continue
-        pid = int(m.group(2) or m.group(4))
-        if _alive(pid):
+        if _alive(int(m.group(2))) or p.is_symlink() or not p.is_dir():
+            continue
+        if marker_data(p) is None or not wholly_ours(survey(p)):
             continue
         try:
-            if p.is_dir() and not p.is_symlink():
-                if marker_data(p) is None:
-                    continue
-                shutil.rmtree(p)
-            elif p.is_file():
-                p.unlink()
-            else:
-                continue
+            shutil.rmtree(p)
         except OSError:
             continue
         removed.append(p)
@@ -886,7 +888,7 @@ def open_dir(
             f"changed since) and would overwrite; move {them} first"
         )
     out.mkdir(parents=True, exist_ok=True)
-    clean_stale(out)  # the half-written files of a killed run (write_atomic's .tmp-PID-*)
+    clean_stale(out)  # a killed command's temporary folders, if all of each is ours
     keep = {k: v for k, v in _extras(old).items() if k not in ("state", "foreign")}
     write_marker(
         out, kind, files=s.files, dirs=s.dirs, state="running", foreign=sorted(foreign), **keep
