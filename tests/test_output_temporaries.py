@@ -170,3 +170,44 @@ def test_open_dir_with_force_keeps_a_users_dot_files(tmp_path):
     outdir.finish_dir(z, "sweep")
     assert (z / ".notes.old-2023").read_text() == "d"
     assert (z / f".tmp-{pid}-my-data.csv").read_text() == "v"
+
+
+# --------------------------------------------------------------------------------------
+# --force replaces output of its own kind only; a user's marked folder is never adopted
+
+
+def test_run_force_never_replaces_a_reproduction(fake_reproduce, tmp_path, capsys):
+    out = tmp_path / "R"
+    assert fake_reproduce(out) == 0
+    capsys.readouterr()
+    assert run_force(out) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds quadwind reproduce output, not a run" in err, err
+    assert (out / "REPORT.md").is_file() and (out / "runs" / "r1").is_dir()
+
+
+def test_run_force_never_replaces_a_sweep(tmp_path, capsys):
+    from quadwind.runs.sweep import load_study
+    from quadwind.runs.sweep.execute import _prepare_dir
+
+    d = tmp_path / "S"
+    _prepare_dir(d, load_study("mass-dispersion", quick=True), True, 8)
+    assert run_force(d) == 2
+    assert "holds quadwind sweep output, not a run" in capsys.readouterr().err
+    assert (d / "study.json").is_file()
+
+
+def test_reproduce_never_adopts_a_marked_folder_it_does_not_write(fake_reproduce, tmp_path):
+    x = tmp_path / "X"
+    fake_run(x / "runs" / "r1")  # its own run, where it writes it: ours
+    fake_run(x / "myrun", **{"meta.json": "{}\n"})  # a user's copy of a run
+    assert fake_reproduce(x) == 2
+    assert fake_reproduce.calls["flights"] == 0
+    assert (x / "myrun" / "meta.json").is_file() and outdir.marker_data(x) is None
+
+
+def test_reproduce_still_adopts_its_own_runs_of_a_folder_not_yet_marked(fake_reproduce, tmp_path):
+    x = tmp_path / "X"
+    fake_run(x / "runs" / "r1")
+    assert fake_reproduce(x) == 0
+    assert list(outdir.marker_data(x)["dirs"]) == ["runs/r1"]

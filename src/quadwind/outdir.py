@@ -214,12 +214,14 @@ def wholly_ours(s: Survey) -> bool:
     return all(s.entries.values())
 
 
-def survey(root: Path, adopt: bool = False) -> Survey:
+def survey(root: Path, adopt=None) -> Survey:
     """Walk directory ``root`` (never following a symlink) and tell each entry's owner.
 
     A subfolder with a marker of its own answers for its files, if ``root``'s marker
     lists it as its own (``dirs``: plot's ``RUN/figures``, reproduce's ``runs/ID``); with
-    ``adopt`` (``root`` has no marker yet) any marked subfolder does.
+    ``adopt`` (``root`` has no marker yet), a predicate of the subfolder's relative path,
+    a marked subfolder where the command writes one does (reproduce's ``runs/ID`` of its
+    own run ids), never any other: a user's copy of a run stays the user's.
     """
     root = Path(root)
     data = marker_data(root) or {}
@@ -244,7 +246,9 @@ def survey(root: Path, adopt: bool = False) -> Survey:
                     walk(Path(e.path), rel + "/")
                     continue
                 sid = sub.get("id")
-                if not isinstance(sid, str) or not (adopt or sid in dirs.get(rel, ())):
+                if not isinstance(sid, str) or not (
+                    (adopt is not None and adopt(rel)) or sid in dirs.get(rel, ())
+                ):
                     s.entries[rel + "/"] = False  # another folder of ours, not this one's
                     continue
                 inner = survey(Path(e.path))
@@ -664,8 +668,9 @@ def probe_write(d: Path, out, what: str = "--out") -> None:
         ) from None
 
 
-def check_owned(out: Path, force: bool, what: str = "--out") -> None:
-    """Refuse a non-empty directory ``out`` unless ``force`` and it is ours, all of it."""
+def check_owned(out: Path, force: bool, what: str = "--out", kind: str = "run") -> None:
+    """Refuse a non-empty directory ``out`` unless ``force`` and it is ours, all of it, and
+    output of ``kind`` (a run's ``--force`` never replaces a reproduction or a sweep)."""
     if not out.is_dir() or not any(out.iterdir()):
         return
     flag = "--force" if what.startswith("--") else "force=True"  # no command line in Python
@@ -674,6 +679,11 @@ def check_owned(out: Path, force: bool, what: str = "--out") -> None:
         raise ConfigError(
             f"{what} {out}: directory exists, is not empty and was not written by quadwind; "
             f"choose another directory ({flag} never deletes files quadwind did not write)"
+        )
+    if data.get("kind") != kind:
+        raise ConfigError(
+            f"{what} {out}: holds quadwind {data.get('kind')} output, not a {kind}; "
+            "choose another directory"
         )
     if not force:
         raise ConfigError(f"{what} {out}: directory exists and is not empty; use {flag} to replace")
@@ -816,7 +826,7 @@ def dir_mode() -> int:
 
 
 def open_dir(
-    out, kind: str, force: bool | None, what: str = "--out", ours=None, subdirs=()
+    out, kind: str, force: bool | None, what: str = "--out", ours=None, subdirs=(), adopt=None
 ) -> tuple[Path, set[str], dict]:
     """Check and claim a directory that a command fills in place (reproduce, sweep).
 
@@ -828,7 +838,8 @@ def open_dir(
     until :func:`finish_dir`.
 
     ``force=None`` is a command without ``--force`` (plot, compare): the refusal does not
-    offer it.
+    offer it.  ``adopt(rel)`` says where, in a folder without a marker, a marked
+    subfolder is one this command writes (see :func:`survey`).
 
     Returns the resolved path, the entries that are not ours (never to be deleted or
     replaced; see :func:`survey`), and the previous marker (``{}`` if none).
@@ -841,7 +852,7 @@ def open_dir(
             f"{what} {out}: holds quadwind {old.get('kind')} output, not a {kind}; "
             "choose another directory"
         )
-    s = survey(out, adopt=not old) if nonempty else Survey()
+    s = survey(out, adopt=None if old else adopt) if nonempty else Survey()
     # without a top marker, a folder of only our marked folders (the runs of a command
     # killed before it marked the top) is ours; anything else needs --force
     if nonempty and not old and not wholly_ours(s):

@@ -196,17 +196,18 @@ write_atomic = outdir.write_atomic
 write_text_atomic = outdir.write_text_atomic
 
 
-def check_out(out: Path, force: bool = False, what: str = "--out") -> Path:
+def check_out(out: Path, force: bool = False, what: str = "--out", kind: str = "run") -> Path:
     """Refuse an ``--out`` that quadwind must not or cannot write (see :mod:`.outdir`).
 
     A file, a dangerous or unwritable target, a non-empty directory without ``force``, and a
-    non-empty directory quadwind did not write (even with ``force``) are refused.  What the
+    non-empty directory quadwind did not write (even with ``force``), and quadwind's output of
+    another ``kind`` than this (a reproduction, a sweep) are refused.  What the
     check saw is remembered: the final rename of :func:`atomic_dir` refuses a directory that
     appeared meanwhile.  ``what`` names the target in a refusal (``Result.save(out)`` in
     Python, where there is no ``--out``).
     """
     out = outdir.check_target(out, what)
-    outdir.check_owned(out, force, what)
+    outdir.check_owned(out, force, what, kind)
     outdir.remember(out)
     return out
 
@@ -219,7 +220,7 @@ def atomic_dir(out: Path, force: bool = False, kind: str = "run", what: str = "-
     :func:`quadwind.outdir.clean_stale` may remove it after a kill) and the umask's mode.
     An error of the file system names the file under its final name.
     """
-    out = check_out(out, force, what)
+    out = check_out(out, force, what, kind)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         outdir.clean_stale(out.parent)

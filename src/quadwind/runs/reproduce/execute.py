@@ -156,7 +156,10 @@ def reproduce(out, quick=False, seed=1, jobs=0, force=False, progress=True) -> d
     specs = plan(seed, quick)
     for s in specs:  # validate every config before any work
         s.config()
-    out, foreign, old = outdir.open_dir(out, "reproduce", force, ours=_ours, subdirs=SUBDIRS)
+    ids = {f"runs/{s.run_id}" for s in specs}  # the marked folders it writes, none else
+    out, foreign, old = outdir.open_dir(
+        out, "reproduce", force, ours=_ours, subdirs=SUBDIRS, adopt=ids.__contains__
+    )
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     # a run's folder is replaced whole when its run is flown again: one holding a user's
