@@ -211,3 +211,28 @@ def test_reproduce_still_adopts_its_own_runs_of_a_folder_not_yet_marked(fake_rep
     fake_run(x / "runs" / "r1")
     assert fake_reproduce(x) == 0
     assert list(outdir.marker_data(x)["dirs"]) == ["runs/r1"]
+
+
+# --------------------------------------------------------------------------------------
+# a refusal says what to do with what it names
+
+
+def test_a_symlinked_file_is_not_called_a_folder(fake_reproduce, tmp_path, victim, capsys):
+    out = tmp_path / "R"
+    assert fake_reproduce(out) == 0
+    (out / "REPORT.md").unlink()
+    (out / "REPORT.md").symlink_to(victim)
+    capsys.readouterr()
+    assert fake_reproduce(out, "--force") == 2
+    err = capsys.readouterr().err
+    assert "REPORT.md is a symlink" in err and "folder" not in err, err
+    assert victim.read_text() == "VICTIM\n"
+
+
+def test_a_symlinked_folder_is_still_called_one(fake_reproduce, tmp_path, capsys):
+    out = tmp_path / "R"
+    out.mkdir()
+    (tmp_path / "pics").mkdir()
+    (out / "figures").symlink_to(tmp_path / "pics")
+    assert fake_reproduce(out, "--force") == 2
+    assert "replace it with a folder of its own" in capsys.readouterr().err

@@ -874,9 +874,11 @@ def open_dir(
                 to = os.readlink(out / rel)
             except OSError:
                 to = "?"
+            folder = rel in subdirs or os.path.isdir(out / rel)  # a file's place: a file
+            instead = "a folder of its own" if folder else "a file of its own"
             raise ConfigError(
                 f"{what} {out}: {rel} is a symlink (to {to}); quadwind never writes through "
-                "one: replace it with a folder of its own, or give another directory"
+                f"one: replace it with {instead}, or give another directory"
             )
     for d in subdirs:
         if (out / d).exists() and not (out / d).is_dir():
