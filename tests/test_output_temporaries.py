@@ -7,6 +7,7 @@ output under ``--force``.  None needs a flight: the writers are called directly,
 commands that refuse do so before their flight.
 """
 
+import json
 import os
 
 import pytest
@@ -236,3 +237,50 @@ def test_a_symlinked_folder_is_still_called_one(fake_reproduce, tmp_path, capsys
     (out / "figures").symlink_to(tmp_path / "pics")
     assert fake_reproduce(out, "--force") == 2
     assert "replace it with a folder of its own" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------
+# the cache's files too: a generated kernel, a plug-in's copy, the package's code graph
+
+
+def test_a_generated_kernel_is_never_written_through_a_planted_temporary(tmp_path, victim):
+    from quadwind import dispatch
+
+    path = tmp_path / "gen" / "kernel_abc.py"
+    path.parent.mkdir()
+    (path.parent / f".{path.name}.{os.getpid()}.tmp").symlink_to(victim)
+    dispatch._write_once(path, "X = 1\n")
+    assert victim.read_text() == "VICTIM\n" and path.read_text() == "X = 1\n"
+
+
+def test_a_plugins_copy_is_never_written_through_a_planted_temporary(tmp_path, victim, monkeypatch):
+    from quadwind import plugins
+    from quadwind.fingerprint import code_digest
+
+    monkeypatch.setenv("QUADWIND_CACHE_DIR", str(tmp_path / "cache"))
+    data = b"X = 1\n"
+    name = plugins._module_name("probe_copy", code_digest(data.decode())).rpartition(".")[2]
+    d = tmp_path / "cache" / "plugins"
+    d.mkdir(parents=True)
+    (d / f".{name}.py.{os.getpid()}.tmp").symlink_to(victim)
+    with pytest.raises(ConfigError, match="registers no model"):  # after its copy was made
+        plugins._load("probe_copy", data, "probe_copy.py")
+    assert victim.read_text() == "VICTIM\n" and (d / f"{name}.py").read_bytes() == data
+
+
+def test_the_code_graph_and_stamp_are_never_written_through_planted_temporaries(
+    tmp_path, victim, monkeypatch
+):
+    from quadwind import fingerprint
+
+    root = tmp_path / "pkg"
+    cache = root / "kernels" / "__pycache__"
+    cache.mkdir(parents=True)
+    kernel = "import numba\n\n\n@numba.njit\ndef f(x):\n    return x\n"
+    (root / "kernels" / "k.py").write_text(kernel)
+    for name in ("quadwind-graph.json", fingerprint.STAMP):
+        (cache / f".{name}.{os.getpid()}.tmp").symlink_to(victim)
+    monkeypatch.setattr(fingerprint, "PACKAGE", root)
+    fingerprint.refresh_numba_cache()
+    assert victim.read_text() == "VICTIM\n"
+    assert json.loads((cache / fingerprint.STAMP).read_text())["files"]

@@ -33,7 +33,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from . import numba_private
-from .fingerprint import cache_root, dependency_digest, module_file
+from .fingerprint import cache_root, dependency_digest, module_file, write_new
 
 FLIGHT_FAMILIES = ("controller", "trajectory", "wind", "turbulence")
 _ROLES = {
@@ -111,8 +111,7 @@ def _write_once(path: Path, text: str) -> None:
     if path.is_file():
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
+    tmp = write_new(path, text.encode())
     try:
         os.link(tmp, path)
     except FileExistsError:

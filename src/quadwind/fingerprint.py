@@ -18,10 +18,12 @@ docstrings, so a comment, a docstring or a layout change (ruff format) recompile
 from __future__ import annotations
 
 import ast
+import errno
 import hashlib
 import importlib.util
 import json
 import os
+import secrets
 from functools import lru_cache
 from pathlib import Path
 
@@ -175,8 +177,7 @@ def _graph(root: Path = PACKAGE) -> dict:
         for place in places:
             try:
                 place.mkdir(parents=True, exist_ok=True)
-                tmp = place / f".quadwind-graph.json.{os.getpid()}.tmp"
-                tmp.write_text(json.dumps(fresh))
+                tmp = write_new(place / "quadwind-graph.json", json.dumps(fresh).encode())
                 os.replace(tmp, place / "quadwind-graph.json")
                 break
             except OSError:  # a read-only install: the next place
@@ -215,6 +216,36 @@ def jitted_files() -> list[Path]:
 def jitted_fingerprint() -> str:
     """Hash of the code (:func:`code_digest`) of :func:`jitted_files`."""
     return dependency_digest(_graph(PACKAGE))
+
+
+def write_new(path: Path, data: bytes) -> Path:
+    """Write ``data`` into a new hidden file beside ``path``, to be renamed into place.
+
+    The name (``.NAME.PID.TOKEN.tmp``) carries a random token, and the file is created
+    exclusively without following a symlink: an entry planted under a temporary name (a
+    symlink to a file elsewhere) is never written through.
+
+    Returns
+    -------
+    Path
+        The new file, holding ``data``.
+    """
+    path = Path(path)
+    flags = os.O_CREAT | os.O_EXCL | os.O_WRONLY | getattr(os, "O_NOFOLLOW", 0)
+    for _ in range(64):
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        try:
+            fd = os.open(tmp, flags, 0o666)
+        except FileExistsError:
+            continue
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return tmp
+    raise FileExistsError(errno.EEXIST, "no free temporary name beside it", str(path))
 
 
 def cache_root() -> Path:
@@ -276,8 +307,7 @@ def refresh_numba_cache() -> None:
                     for f in (src.parent / "__pycache__").glob(f"{src.stem}.{pat}"):
                         f.unlink(missing_ok=True)
         stamp.parent.mkdir(exist_ok=True)
-        tmp = stamp.with_name(f".{STAMP}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps({"numba": _numba_version(), "files": now}, sort_keys=True))
-        os.replace(tmp, stamp)
+        doc = {"numba": _numba_version(), "files": now}
+        os.replace(write_new(stamp, json.dumps(doc, sort_keys=True).encode()), stamp)
     except OSError:
         pass

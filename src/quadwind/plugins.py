@@ -19,7 +19,7 @@ import types
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
-from .fingerprint import cache_root, code_digest
+from .fingerprint import cache_root, code_digest, write_new
 from .schema import NUL, ConfigError
 
 PACKAGE = "quadwind_plugins"
@@ -59,9 +59,7 @@ def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
     d.mkdir(parents=True, exist_ok=True)
     path = d / f"{_module_name(stem, digest).rpartition('.')[2]}.py"
     if not path.is_file() or path.read_bytes() != data:
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
+        os.replace(write_new(path, data), path)
     _namespace()
     name = _module_name(stem, digest)
     spec = importlib.util.spec_from_file_location(name, path)
