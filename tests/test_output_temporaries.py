@@ -281,6 +281,7 @@ def test_the_code_graph_and_stamp_are_never_written_through_planted_temporaries(
     for name in ("quadwind-graph.json", fingerprint.STAMP):
         (cache / f".{name}.{os.getpid()}.tmp").symlink_to(victim)
     monkeypatch.setattr(fingerprint, "PACKAGE", root)
+    monkeypatch.setattr(fingerprint, "SOURCE", root)
     fingerprint.refresh_numba_cache()
     assert victim.read_text() == "VICTIM\n"
     assert json.loads((cache / fingerprint.STAMP).read_text())["files"]

@@ -28,6 +28,9 @@ from functools import lru_cache
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
+# the package's folder as Python imported it (numba names its cache folders after this path,
+# symlinks unresolved)
+SOURCE = Path(os.path.dirname(os.path.abspath(__file__)))
 STAMP = "quadwind-code.stamp"
 
 
@@ -343,7 +346,7 @@ def refresh_numba_cache() -> None:
         now = {rel: dependency_digest([rel]) for rel, (_c, jitted, _i) in graph.items() if jitted}
         # where numba caches this package's code: its __pycache__, or elsewhere for a
         # read-only install or a NUMBA_CACHE_DIR (what it compiled there goes stale too)
-        source = Path(os.path.dirname(os.path.abspath(__file__)))
+        source = SOURCE
         stamp = numba_cache_folder(source / "kernels") / STAMP
         try:
             before = json.loads(stamp.read_text())
