@@ -23,16 +23,22 @@ Rules (docs/config.md, "Output directories"):
   file is never adopted for its name.
 - A final rename never replaces a directory that appeared (or was replaced) after the
   start check: :func:`remember` notes what the check saw, :func:`unchanged` compares.
-- Temporary siblings carry the writer's PID and our marker; :func:`clean_stale` removes
-  those of dead writers.
+- A temporary file is created new for each write (:func:`fresh_temp`: a random name,
+  ``O_CREAT | O_EXCL | O_NOFOLLOW``), never opened through an entry that was there, and
+  the final rename never replaces a symlink at the final name.
+- A name proves nothing: :func:`clean_stale` removes a dead writer's temporary *folder*
+  only if everything in it is provably ours, and never a file, whatever its name (a
+  killed writer's hidden ``.tmp-PID-TOKEN-NAME`` is left; it is harmless).
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
 import re
+import secrets
 import shutil
 import stat
 import threading
@@ -52,7 +58,8 @@ JOURNAL = ".quadwind.journal"
 _OWN = frozenset({MARKER, JOURNAL})
 # the longest suffix quadwind appends to a name for its temporary siblings
 _TMP_EXTRA = len(".tmp-4194304-xxxxxxxx.") + 1
-_STALE = re.compile(r"^\..+\.(tmp|old)-(\d+)(-.*)?$|^\.tmp-(\d+)-.+$")
+# the temporary folders of atomic_dir and its replacement: .NAME.tmp-PID-*, .NAME.old-PID-*
+_STALE = re.compile(r"^\..+\.(tmp|old)-(\d+)(-.*)?$")
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 
 
@@ -113,7 +120,7 @@ def _journal(root: Path) -> tuple[dict, dict]:
     dirs: dict[str, set] = {}
     j = Path(root) / JOURNAL
     try:
-        text = "" if j.is_symlink() else j.read_text(encoding="utf-8")
+        text = "" if journal_foreign(j) else j.read_text(encoding="utf-8")
     except (OSError, ValueError):
         return files, dirs
     for line in text.splitlines():
@@ -128,6 +135,23 @@ def _journal(root: Path) -> tuple[dict, dict]:
         elif safe_rel(e.get("d")) and isinstance(e.get("id"), str):
             dirs.setdefault(e["d"], set()).add(e["id"])
     return files, dirs
+
+
+def journal_foreign(j: Path) -> bool:
+    """Whether the journal ``j`` exists but cannot be one quadwind made: a symlink, not a
+    regular file, or a file with another name too (a hard link: appending would write there)."""
+    try:
+        st = os.lstat(j)
+    except OSError:
+        return False
+    return not stat.S_ISREG(st.st_mode) or st.st_nlink > 1
+
+
+def _refuse_journal(j: Path) -> None:
+    raise ConfigError(
+        f"{j}: is a hard link, a symlink or not a regular file, so not a journal quadwind "
+        "wrote; nothing was written through it: move it, and run the command again"
+    )
 
 
 def _claims(root: Path, data: dict) -> tuple[dict, dict]:
@@ -190,12 +214,14 @@ def wholly_ours(s: Survey) -> bool:
     return all(s.entries.values())
 
 
-def survey(root: Path, adopt: bool = False) -> Survey:
+def survey(root: Path, adopt=None) -> Survey:
     """Walk directory ``root`` (never following a symlink) and tell each entry's owner.
 
     A subfolder with a marker of its own answers for its files, if ``root``'s marker
     lists it as its own (``dirs``: plot's ``RUN/figures``, reproduce's ``runs/ID``); with
-    ``adopt`` (``root`` has no marker yet) any marked subfolder does.
+    ``adopt`` (``root`` has no marker yet), a predicate of the subfolder's relative path,
+    a marked subfolder where the command writes one does (reproduce's ``runs/ID`` of its
+    own run ids), never any other: a user's copy of a run stays the user's.
     """
     root = Path(root)
     data = marker_data(root) or {}
@@ -220,7 +246,9 @@ def survey(root: Path, adopt: bool = False) -> Survey:
                     walk(Path(e.path), rel + "/")
                     continue
                 sid = sub.get("id")
-                if not isinstance(sid, str) or not (adopt or sid in dirs.get(rel, ())):
+                if not isinstance(sid, str) or not (
+                    (adopt is not None and adopt(rel)) or sid in dirs.get(rel, ())
+                ):
                     s.entries[rel + "/"] = False  # another folder of ours, not this one's
                     continue
                 inner = survey(Path(e.path))
@@ -284,9 +312,44 @@ def write_marker(path: Path, kind: str, files=None, dirs=None, **extra) -> None:
         "dirs": dict(sorted((dirs or {}).items())),
         **extra,
     }
-    tmp = path / f".tmp-{os.getpid()}-{MARKER}"
-    tmp.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, path / MARKER)
+    target = path / MARKER
+    tmp = fresh_temp(target)
+    try:
+        tmp.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+        refuse_link(target)
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def fresh_temp(path: Path) -> Path:
+    """Create a new empty file beside ``path`` to write it under: return its path.
+
+    The name is ``.tmp-PID-TOKEN-NAME`` with a random token, and the file is created
+    exclusively without following a symlink (``O_CREAT | O_EXCL | O_NOFOLLOW``, another
+    token if the name is taken): an entry planted under a temporary name, a symlink above
+    all, is never opened, written through nor removed.  A writer that needs a path
+    (matplotlib, pyarrow) then opens this fresh regular file of ours.
+    """
+    path = Path(path)
+    for _ in range(64):
+        tmp = path.with_name(f".tmp-{os.getpid()}-{secrets.token_hex(4)}-{path.name}")
+        try:
+            fd = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY | _NOFOLLOW, 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return tmp
+    raise OSError(errno.EEXIST, "no free temporary name beside it", os.fspath(path))
+
+
+def refuse_link(path: Path) -> None:
+    """Refuse to rename a file onto ``path`` if ``path`` is a symlink (the user's)."""
+    if os.path.islink(path):
+        raise ConfigError(
+            f"{path}: is a symlink; quadwind never replaces one, so it was not written: "
+            "move it, and run the command again"
+        )
 
 
 def _extras(data: dict) -> dict:
@@ -377,8 +440,17 @@ def _unregister(root: Path) -> None:
 
 def _append(root: Path, entry: dict) -> None:
     line = (json.dumps(entry) + "\n").encode()
-    fd = os.open(Path(root) / JOURNAL, os.O_WRONLY | os.O_CREAT | os.O_APPEND | _NOFOLLOW, 0o666)
+    j = Path(root) / JOURNAL
     try:
+        fd = os.open(j, os.O_WRONLY | os.O_CREAT | os.O_APPEND | _NOFOLLOW, 0o666)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:  # a symlink
+            _refuse_journal(j)
+        raise
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink > 1:
+            _refuse_journal(j)
         os.write(fd, line)  # one write per line with O_APPEND: threads do not interleave
     finally:
         os.close(fd)
@@ -469,6 +541,8 @@ def amend(path: Path):
     if marker_data(path) is None or _root_of(path / "x") is not None:
         yield
         return
+    if journal_foreign(path / JOURNAL):  # before the block writes: it would be written into
+        _refuse_journal(path / JOURNAL)
     _register(path)
     try:
         yield
@@ -594,8 +668,9 @@ def probe_write(d: Path, out, what: str = "--out") -> None:
         ) from None
 
 
-def check_owned(out: Path, force: bool, what: str = "--out") -> None:
-    """Refuse a non-empty directory ``out`` unless ``force`` and it is ours, all of it."""
+def check_owned(out: Path, force: bool, what: str = "--out", kind: str = "run") -> None:
+    """Refuse a non-empty directory ``out`` unless ``force`` and it is ours, all of it, and
+    output of ``kind`` (a run's ``--force`` never replaces a reproduction or a sweep)."""
     if not out.is_dir() or not any(out.iterdir()):
         return
     flag = "--force" if what.startswith("--") else "force=True"  # no command line in Python
@@ -604,6 +679,11 @@ def check_owned(out: Path, force: bool, what: str = "--out") -> None:
         raise ConfigError(
             f"{what} {out}: directory exists, is not empty and was not written by quadwind; "
             f"choose another directory ({flag} never deletes files quadwind did not write)"
+        )
+    if data.get("kind") != kind:
+        raise ConfigError(
+            f"{what} {out}: holds quadwind {data.get('kind')} output, not a {kind}; "
+            "choose another directory"
         )
     if not force:
         raise ConfigError(f"{what} {out}: directory exists and is not empty; use {flag} to replace")
@@ -697,11 +777,14 @@ def _alive(pid: int) -> bool:
 
 
 def clean_stale(parent: Path) -> list[Path]:
-    """Remove our temporary siblings (``.NAME.tmp-PID-*``, ``.NAME.old-PID``, ``.tmp-PID-*``)
-    in ``parent`` whose writer is dead; return what was removed.
+    """Remove the temporary folders (``.NAME.tmp-PID-*``, ``.NAME.old-PID-*``) a dead writer
+    left in ``parent``; return what was removed.
 
-    A directory is removed only if it carries our marker; a file only if it has our name
-    pattern (a file quadwind was writing atomically).
+    A folder is removed only if it carries our marker and every entry in it is provably
+    ours (:func:`survey`): a user's folder named like one, or one the user put a file
+    into, is kept.  A file is never removed, whatever its name: a name like quadwind's
+    proves nothing (a user's ``.thesis.old-2023``), and a killed writer's hidden
+    ``.tmp-PID-TOKEN-NAME`` is harmless where it is.
     """
     removed = []
     try:
@@ -712,18 +795,12 @@ def clean_stale(parent: Path) -> list[Path]:
         m = _STALE.match(p.name)
         if not m:
             continue
-        pid = int(m.group(2) or m.group(4))
-        if _alive(pid):
+        if _alive(int(m.group(2))) or p.is_symlink() or not p.is_dir():
+            continue
+        if marker_data(p) is None or not wholly_ours(survey(p)):
             continue
         try:
-            if p.is_dir() and not p.is_symlink():
-                if marker_data(p) is None:
-                    continue
-                shutil.rmtree(p)
-            elif p.is_file():
-                p.unlink()
-            else:
-                continue
+            shutil.rmtree(p)
         except OSError:
             continue
         removed.append(p)
@@ -749,7 +826,7 @@ def dir_mode() -> int:
 
 
 def open_dir(
-    out, kind: str, force: bool | None, what: str = "--out", ours=None, subdirs=()
+    out, kind: str, force: bool | None, what: str = "--out", ours=None, subdirs=(), adopt=None
 ) -> tuple[Path, set[str], dict]:
     """Check and claim a directory that a command fills in place (reproduce, sweep).
 
@@ -761,7 +838,8 @@ def open_dir(
     until :func:`finish_dir`.
 
     ``force=None`` is a command without ``--force`` (plot, compare): the refusal does not
-    offer it.
+    offer it.  ``adopt(rel)`` says where, in a folder without a marker, a marked
+    subfolder is one this command writes (see :func:`survey`).
 
     Returns the resolved path, the entries that are not ours (never to be deleted or
     replaced; see :func:`survey`), and the previous marker (``{}`` if none).
@@ -774,7 +852,7 @@ def open_dir(
             f"{what} {out}: holds quadwind {old.get('kind')} output, not a {kind}; "
             "choose another directory"
         )
-    s = survey(out, adopt=not old) if nonempty else Survey()
+    s = survey(out, adopt=None if old else adopt) if nonempty else Survey()
     # without a top marker, a folder of only our marked folders (the runs of a command
     # killed before it marked the top) is ours; anything else needs --force
     if nonempty and not old and not wholly_ours(s):
@@ -796,9 +874,11 @@ def open_dir(
                 to = os.readlink(out / rel)
             except OSError:
                 to = "?"
+            folder = rel in subdirs or os.path.isdir(out / rel)  # a file's place: a file
+            instead = "a folder of its own" if folder else "a file of its own"
             raise ConfigError(
                 f"{what} {out}: {rel} is a symlink (to {to}); quadwind never writes through "
-                "one: replace it with a folder of its own, or give another directory"
+                f"one: replace it with {instead}, or give another directory"
             )
     for d in subdirs:
         if (out / d).exists() and not (out / d).is_dir():
@@ -821,7 +901,7 @@ def open_dir(
             f"changed since) and would overwrite; move {them} first"
         )
     out.mkdir(parents=True, exist_ok=True)
-    clean_stale(out)  # the half-written files of a killed run (write_atomic's .tmp-PID-*)
+    clean_stale(out)  # a killed command's temporary folders, if all of each is ours
     keep = {k: v for k, v in _extras(old).items() if k not in ("state", "foreign")}
     write_marker(
         out, kind, files=s.files, dirs=s.dirs, state="running", foreign=sorted(foreign), **keep
@@ -898,7 +978,7 @@ def named(exc: OSError, path) -> OSError:
 
 
 def write_atomic(path: Path, write) -> Path:
-    """Call ``write(tmp)`` on a hidden sibling of ``path``, then rename it into place.
+    """Call ``write(tmp)`` on a fresh hidden sibling of ``path``, then rename it into place.
 
     A reader never sees a half-written file: it sees the old one or the new one (a full
     disk leaves nothing under the final name, and the error names it).  The hidden name (a
@@ -908,14 +988,21 @@ def write_atomic(path: Path, write) -> Path:
     """
     path = Path(path)
     check_write(path)
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    try:
+        tmp = fresh_temp(path)
+    except OSError as exc:
+        raise named(exc, path) from exc
     try:
         try:
             write(tmp)
         except OSError as exc:
             raise named(exc, path) from exc
+        refuse_link(path)
         record(path, tmp)
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:  # it names the temporary file, which the user never sees
+            raise named(exc, path) from exc
     finally:
         tmp.unlink(missing_ok=True)
     return path

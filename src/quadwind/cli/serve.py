@@ -20,8 +20,11 @@ When a command is *not* handed over, the script runs it itself, as without a ser
   files) and where it lives, the interpreter, the library folders on ``sys.path`` and the
   compiled libraries, the control group, and the ``NUMBA_*``, ``PYTHON*``, ``QUADWIND_*``
   and thread-count (``OMP_*``, ``OPENBLAS_*``, ``MKL_*``) variables, which numba and the
-  BLAS read once when they are imported.  Editing a file of the package therefore sends the
-  next command past the old server, which notices within seconds and stops;
+  BLAS read once when they are imported, and those the dynamic linker and the C library
+  read when the process starts (``LD_*``: ``LD_PRELOAD``, ``LD_LIBRARY_PATH``,
+  ``LD_AUDIT``; ``GLIBC_TUNABLES``, ``MALLOC_*``), which a fork would carry without their
+  effect.  Editing a file of the package therefore sends the next command past the old
+  server, which notices within seconds and stops;
 - a file the server has loaded changed since (a dependency's module edited in place, say
   pyarrow's ``parquet/core.py``, or a compiled library replaced): the server compares every
   file of its ``sys.modules`` and every file mapped into it with what it was when loaded
@@ -30,11 +33,21 @@ When a command is *not* handed over, the script runs it itself, as without a ser
 - the caller's process may do other things than the server's: the server compares what
   the kernel says of the caller's process (its pid from ``SO_PEERCRED``, then
   ``/proc/PID``) with its own: user and group ids, groups, capability sets, no_new_privs
-  and seccomp state, namespaces, control groups, root folder and security label.  A child
-  of the server has the server's, so a caller under ``capsh --drop``, ``setpriv``,
-  ``unshare`` or ``chroot`` would have written, owned files or reached the network as
-  the server; it runs the command itself.  (Linux; elsewhere the folder's mode and the
-  user are the guards);
+  and seccomp state, namespaces, control groups, root folder and security label, and how
+  the kernel schedules and treats it: scheduling policy and real-time priority, I/O
+  priority, ``oom_score_adj`` and personality.  A child of the server has the server's,
+  so a caller under ``capsh --drop``, ``setpriv``, ``unshare`` or ``chroot`` would have
+  written, owned files or reached the network as the server, and one under ``ionice
+  -c3``, ``chrt -i 0``, ``choom -n 1000`` or ``setarch -R`` would have run with the
+  server's priorities and address layout; it runs the command itself.  (The nice value,
+  CPU affinity, resource limits and umask the child takes from the script instead.)
+  Landlock leaves no trace in ``/proc``; but a process it confines may not inspect one
+  outside its domain, so the script, when it cannot read the server's ``/proc/PID/ns``,
+  runs the command itself.  That check is the script's: a program of the user's own that
+  talks to the socket from inside a Landlock domain is not held by it (connecting to a
+  named socket is none of the rights Landlock handles, ABI 7 of Linux 6.18, so the domain
+  cannot forbid it either).  (Linux; elsewhere the folder's mode and the user are the
+  guards);
 - a terminal stream is set to stop background writers (``stty tostop``), or a standard
   stream is closed;
 - ``QUADWIND_SERVER=off`` is set, or the command is ``serve`` itself.
@@ -68,9 +81,20 @@ from pathlib import Path
 
 from ..fingerprint import PACKAGE, digest
 
-# settings numba, the BLAS and Python read once, when they start: a server started under
-# others must not run the command
-_ENV_PREFIXES = ("NUMBA_", "PYTHON", "QUADWIND_", "OMP_", "OPENBLAS_", "MKL_")
+# settings numba, the BLAS, Python, the dynamic linker and the C library read once, when
+# they start (a library LD_PRELOAD names is mapped by the exec, not by a fork that has the
+# variable): a server started under others must not run the command
+_ENV_PREFIXES = (
+    "NUMBA_",
+    "PYTHON",
+    "QUADWIND_",
+    "OMP_",
+    "OPENBLAS_",
+    "MKL_",
+    "LD_",
+    "GLIBC_TUNABLES",
+    "MALLOC_",
+)
 _ENV_IGNORED = ("QUADWIND_SERVE_DIR", "QUADWIND_SERVER", "QUADWIND_TRACEBACK")
 _LIBRARIES = ("numpy", "numba", "llvmlite", "pyarrow")
 RELAYED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -146,6 +170,31 @@ def same_user(s: socket.socket) -> bool:
         return True
     _, uid, _ = struct.unpack("3i", s.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))
     return uid == os.getuid()
+
+
+def reaches(s: socket.socket) -> bool:
+    """Whether this process may look into the process at the other end of ``s``.
+
+    A process that Landlock confines (``landlock_restrict_self``) leaves no trace of it in
+    ``/proc``, but the kernel forbids it to inspect a process outside its domain: the
+    server's namespaces are then unreadable to it, and the server would run its command
+    without the confinement.  Also False where the server's pid is not known here (another
+    pid namespace); True without ``SO_PEERCRED`` or ``/proc`` (nothing to ask).
+    """
+    if not hasattr(socket, "SO_PEERCRED"):
+        return True
+    pid = struct.unpack("3i", s.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))[0]
+    if pid <= 0:
+        return False
+    try:
+        os.readlink(f"/proc/{pid}/ns/mnt")  # a ptrace read check, as Landlock's
+    except OSError:
+        try:  # no /proc here (a container without it): nothing known either way
+            os.readlink("/proc/self/ns/mnt")
+        except OSError:
+            return True
+        return False
+    return True
 
 
 # the lines of /proc/PID/status that say what a process may do
@@ -373,6 +422,13 @@ def forward(argv: list[str]) -> int | None:
     except OSError:
         return None
     if s is None:
+        return None
+    try:
+        confined = not reaches(s)
+    except OSError:
+        confined = True
+    if confined:  # the server's child would not be
+        s.close()
         return None
     try:
         cwd = os.open(".", os.O_RDONLY)  # by descriptor: a deleted or unreachable one too
