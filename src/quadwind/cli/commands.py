@@ -116,7 +116,7 @@ def compile_kernels(args, command: str) -> int:
     if todo:
         print(
             f"compiling {todo} flight kernel{'s' * (todo != 1)} in {workers} "
-            f"process{'es' * (workers != 1)} ({COMPILE_WAIT} each)",
+            f"process{'es' * (workers != 1)} ({COMPILE_WAIT} each, longer on busy cores)",
             flush=True,
         )
 

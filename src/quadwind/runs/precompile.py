@@ -311,7 +311,8 @@ def ahead(jobs, workers: int = 0, log=None) -> float:
     if log is not None:
         log(
             f"quadwind: compiling {len(todo)} flight kernels in {n} processes before the "
-            f"flights (once for these combinations of models, {COMPILE_WAIT} each)"
+            f"flights (once for these combinations of models, {COMPILE_WAIT} each, longer on "
+            "busy cores)"
         )
     try:
         wall = precompile(todo, n)
