@@ -116,3 +116,22 @@ def test_a_plugin_edited_in_its_comments_loads_its_compiled_kernel_and_its_code_
     plugin.write_text(cosmetic.replace("p.w + 0.5 * t", "p.w + 0.9 * t"))
     third = _probe(script, plugin, env)
     assert third["misses"] == 1 and third["value"] == 5.0 + 0.9 * 0.5
+
+
+def test_a_copy_of_a_plugin_elsewhere_names_its_own_file(tmp_path):
+    # two files of the same code share their compiled kernel, not their origin: the second
+    # path's models were told they came from the first (a rerun's config named that file)
+    from test_plugins import PATH_V1
+
+    from quadwind import plugins
+    from quadwind.models import get
+
+    text = PATH_V1.replace("probe-path", "copied-path")
+    first, second = tmp_path / "a" / "copied.py", tmp_path / "b" / "copied.py"
+    for f in (first, second):
+        f.parent.mkdir()
+        f.write_text(text)
+    plugins.load_file(first)
+    assert get("trajectory", "copied-path").source["file"] == str(first.resolve())
+    plugins.load_file(second)
+    assert get("trajectory", "copied-path").source["file"] == str(second.resolve())

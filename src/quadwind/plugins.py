@@ -23,7 +23,9 @@ from .fingerprint import cache_root, code_digest, write_new
 from .schema import NUL, ConfigError
 
 PACKAGE = "quadwind_plugins"
-_LOADED: dict[tuple, types.ModuleType] = {}  # (file stem, code hash) -> module
+# (file stem, code hash, the file's path) -> module: a copy of a file elsewhere, with the same
+# code, is loaded again under the same module name, so that its models name their own file
+_LOADED: dict[tuple, types.ModuleType] = {}
 
 
 def _namespace() -> None:
@@ -53,8 +55,8 @@ def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
     that the lines a message names are the file's own.
     """
     digest = code_digest(data.decode(errors="replace"))
-    if (stem, digest) in _LOADED:
-        return _LOADED[(stem, digest)]
+    if (stem, digest, origin) in _LOADED:
+        return _LOADED[(stem, digest, origin)]
     d = cache_root() / "plugins"
     d.mkdir(parents=True, exist_ok=True)
     path = d / f"{_module_name(stem, digest).rpartition('.')[2]}.py"
@@ -89,7 +91,7 @@ def _load(stem: str, data: bytes, origin: str) -> types.ModuleType:
             f"plug-in {origin}: registers no model; a model file ends with "
             "quadwind.models.register(...) (see docs/extending.md)"
         )
-    _LOADED[(stem, digest)] = mod
+    _LOADED[(stem, digest, origin)] = mod
     return mod
 
 
