@@ -187,3 +187,50 @@ def test_a_grid_point_whose_replay_is_no_file_is_refused_before_the_sweep(tmp_pa
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "grid point {'wind.replay': '/dev/zero'}" in err, err
     assert "is not a regular file" in err and not out.exists()
+
+
+SINE_STUDY = """
+[plugins]
+files = ["sine_wind.py"]
+
+[study]
+name = "gusts"
+base = "hover"
+seeds = 1
+
+[study.set]
+"simulation.duration" = 0.05
+
+[grid]
+"wind.model" = ["sine-wind"]
+"wind.enabled" = [true]
+"sine-wind.speed" = [8.0, 9.0]
+"""
+
+
+def test_a_grid_may_sweep_a_key_of_a_plugin_model_the_base_does_not_select(tmp_path):
+    # the base flies the built-in wind, so its config kept no [sine-wind]: checking each
+    # grid value against it was an internal error (KeyError: 'sine-wind')
+    from quadwind.runs.sweep import load_study
+
+    shutil.copy(EXAMPLES / "sine_wind.py", tmp_path / "sine_wind.py")
+    (tmp_path / "gusts.toml").write_text(SINE_STUDY)
+    study = load_study(str(tmp_path / "gusts.toml"), allow_plugins=True)
+    assert [p.config.models["sine-wind"].speed for p in study.points] == [8.0, 9.0]
+    assert all(p.config.wind.model == "sine-wind" for p in study.points)
+
+
+def test_with_values_sets_and_selects_a_plugin_model_the_config_does_not_keep():
+    from quadwind import config as config_mod
+    from quadwind.plugins import load_files
+
+    load_files([str(EXAMPLES / "sine_wind.py")])
+    base = config_mod.load("hover")
+    assert "sine-wind" not in base.models
+    got = config_mod.with_values(base, {"sine-wind.speed": 9.0})
+    assert got.models["sine-wind"].speed == 9.0
+    assert got.models["sine-wind"].amplitude == 2.0  # the section's default
+    chosen = config_mod.with_values(base, {"wind.model": "sine-wind"})
+    want = config_mod.load("hover", ["wind.model=sine-wind"])
+    assert chosen.models.keys() == want.models.keys()
+    assert chosen.to_dict() == want.to_dict()

@@ -272,8 +272,36 @@ def with_values(cfg: Config, values: dict) -> Config:
         elif table in CORE:
             core[table] = dataclasses.replace(core.get(table, getattr(cfg, table)), **kv)
         else:
-            models[table] = dataclasses.replace(cfg.models[table], **kv)
-    return dataclasses.replace(cfg, **core, models=models)
+            models[table] = dataclasses.replace(_model_section(cfg, table), **kv)
+    out = dataclasses.replace(cfg, **core, models=models)
+    if core.keys() & SELECTORS.keys() and _selection(out) != _selection(cfg):
+        from ..plugins import files_of
+
+        # a plug-in model selected here keeps its section, as from_dict keeps a selected
+        # one's, and its file is recorded, as load records it: what a rerun must load
+        models.update({t: _model_section(cfg, t) for t in _selected_tables(out) - models.keys()})
+        files = tuple(files_of(out))
+        out = dataclasses.replace(
+            out, models=models, plugins=dataclasses.replace(out.plugins, files=files)
+        )
+    return out
+
+
+def _model_section(cfg: Config, table: str):
+    # a plug-in's section that ``cfg`` neither selects nor gives is not kept (from_dict): a
+    # value set in it starts from its defaults, as it does in a file
+    if table in cfg.models:
+        return cfg.models[table]
+    return build_section(table, model_tables()[table][2], {})
+
+
+def _selection(cfg: Config) -> list[str]:
+    return [model_name(getattr(cfg, s), fam.name) for s, fam in SELECTORS.items()]
+
+
+def _selected_tables(cfg: Config) -> set:
+    chosen = zip(SELECTORS.values(), _selection(cfg), strict=True)
+    return {registry.get(f.name, n).table for f, n in chosen} - {None}
 
 
 # --------------------------------------------------------------------------------------
