@@ -234,3 +234,34 @@ def test_with_values_sets_and_selects_a_plugin_model_the_config_does_not_keep():
     want = config_mod.load("hover", ["wind.model=sine-wind"])
     assert chosen.models.keys() == want.models.keys()
     assert chosen.to_dict() == want.to_dict()
+
+
+def test_editing_a_studys_plugin_code_makes_it_another_study(tmp_path):
+    # the sweep reused the chunks flown with the old code: "1 already done, 0 computed"
+    plugin = tmp_path / "sine_wind.py"
+    text = (EXAMPLES / "sine_wind.py").read_text()
+    plugin.write_text(text)
+    (tmp_path / "gusts.toml").write_text(SINE_STUDY)
+
+    def study_hash():  # in a new process, as each sweep command is: one plug-in a name
+        code = (
+            "import sys; from quadwind.runs.sweep import load_study; "
+            "print(load_study(sys.argv[1], allow_plugins=True).hash)"
+        )
+        cmd = [sys.executable, "-c", code, str(tmp_path / "gusts.toml")]
+        return subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip()
+
+    first = study_hash()
+    plugin.write_text(text.replace("# cos gamma", "# the cosine of gamma"))
+    assert study_hash() == first  # a comment is no change of the code
+    flown = "return (p.W + p.A * math.sin(2.0 * math.pi * p.f * t),)"
+    assert flown in text
+    plugin.write_text(text.replace(flown, flown.replace("(p.W", "(10.0 * p.W")))
+    assert study_hash() != first
+
+
+def test_a_study_of_builtin_models_hashes_no_plugin_code(tmp_path):
+    from quadwind.runs.sweep import load_study
+
+    (tmp_path / "tiny.toml").write_text(STUDY)
+    assert "plugins" not in load_study(str(tmp_path / "tiny.toml")).canonical

@@ -9,11 +9,12 @@ finished chunk under ``DIR/results/``.
 
 Keys and resuming
     The *study hash* is the SHA-256 of the canonical JSON of the study (all tables but
-    ``[summary]``), the fully resolved base configuration, the package version and the
-    metrics version.  A chunk's key hashes the study hash, the chunk's grid values and its
-    run range; its file name carries the key.  A rerun skips every chunk whose file exists,
-    so an interrupted sweep resumes where it stopped.  ``DIR/study.json`` records the hash
-    and the chunk size: a different study in the same ``DIR`` is refused unless ``force``.
+    ``[summary]``), the fully resolved base configuration, the code of the plug-in models
+    flown, the package version and the metrics version.  A chunk's key hashes the study
+    hash, the chunk's grid values and its run range; its file name carries the key.  A
+    rerun skips every chunk whose file exists, so an interrupted sweep resumes where it
+    stopped.  ``DIR/study.json`` records the hash and the chunk size: a different study in
+    the same ``DIR`` is refused unless ``force``.
 
 Seeds
     Every grid point runs runs ``0 .. seeds-1`` of a batch with base seed ``[study] seed``:

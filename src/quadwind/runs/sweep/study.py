@@ -409,7 +409,6 @@ def load_study(source: str, quick: bool = False, allow_plugins: bool = False) ->
         # the resolved base: editing the base scenario file changes the study too
         "base_config": study_base.to_dict(),
     }
-    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), default=str)
     study = Study(
         source=source,
         name=str(st.get("name", Path(source).stem)),
@@ -427,7 +426,6 @@ def load_study(source: str, quick: bool = False, allow_plugins: bool = False) ->
         summary=summ,
         quick=q if quick else None,
         canonical=canonical,
-        hash=hashlib.sha256(text.encode()).hexdigest(),
     )
     from ...sim import check as check_flyable
 
@@ -448,7 +446,27 @@ def load_study(source: str, quick: bool = False, allow_plugins: bool = False) ->
         except ConfigError as exc:
             raise ConfigError(f"{source}: grid point {values}: {exc}") from None
         study.points.append(Point(i, values, psets, cfg))
+    code = _plugin_code([study_base] + [p.config for p in study.points])
+    if code:  # a study of built-in models keeps the hash it had before plug-ins were hashed
+        # the code of the plug-in models flown: an edited plug-in is another study, as an
+        # edited base scenario is (a comment or docstring edit is not: code_digest)
+        canonical["plugins"] = code
+    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), default=str)
+    study.hash = hashlib.sha256(text.encode()).hexdigest()
     return study
+
+
+def _plugin_code(configs) -> dict:
+    """``{file: code digest}`` of the plug-in models ``configs`` select."""
+    from ...models.registry import FAMILIES
+
+    out = {}
+    for cfg in configs:
+        for fam in FAMILIES:
+            src = cfg.selected(fam).source
+            if not src.get("builtin"):
+                out[str(src.get("file"))] = src.get("code", "")
+    return dict(sorted(out.items()))
 
 
 def _run_sets(p, row: dict) -> list[str]:
