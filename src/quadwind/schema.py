@@ -50,6 +50,41 @@ def read_text(path, where: str | None = None) -> str:
         ) from None
 
 
+# with the bytes of an argument or file name that are not UTF-8 (Python's surrogateescape
+# gives 0x9b as U+DC9B): a stream that writes those back as bytes sends the raw C1 byte
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f\udc80-\udcff]")
+
+
+def _escaped(char: str) -> str:
+    code = ord(char)
+    return f"\\x{code - 0xDC00 if code >= 0xDC80 else code:02x}"
+
+
+def printable(text, keep: str = "") -> str:
+    """``text`` with its control characters (C0, DEL, C1) written out as ``\\x1b`` and so on.
+
+    A key, path or name a user gave reaches a terminal or a Markdown page through the
+    messages and summaries that name it: raw, an ESC or BEL there retitles or clears the
+    terminal, and a newline breaks a one-line message in two.
+
+    An undecodable byte of a command-line argument (U+DC80 to U+DCFF, Python's
+    ``surrogateescape``) is written out as the byte it stands for.
+
+    Parameters
+    ----------
+    text
+        The text (anything else is taken as its ``str``).
+    keep
+        Control characters left as they are (``"\\n"`` for a multi-line text).
+
+    Returns
+    -------
+    str
+        ``text`` without a control character outside ``keep``.
+    """
+    return _CONTROL.sub(lambda m: m[0] if m[0] in keep else _escaped(m[0]), str(text))
+
+
 #: What a built-in name (scenario, study, vehicle) may look like: no path separators or '..'.
 BUILTIN_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 

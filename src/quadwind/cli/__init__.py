@@ -13,7 +13,7 @@ import sys
 from typing import TYPE_CHECKING
 
 from . import serve
-from .errors import EXIT_DIVERGED, EXIT_INPUT, last_resort
+from .errors import EXIT_DIVERGED, EXIT_INPUT, last_resort, say
 from .exit import fast_exit
 
 if TYPE_CHECKING:
@@ -65,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     class Parser(argparse.ArgumentParser):
         # a usage error is one line, like every other refusal; --help has the usage
         def error(self, message):
-            self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see: {self.prog} --help)\n")
+            say(f"{self.prog}: error: {message} (see: {self.prog} --help)")
+            self.exit(EXIT_INPUT)
 
     ap = Parser(
         prog="quadwind",
@@ -210,13 +211,13 @@ def main(argv: list[str] | None = None) -> int:
         command = shlex.join(["quadwind", *(sys.argv[1:] if argv is None else argv)])
         return int(args.func(args, command) or 0)
     except FlightStopped as exc:
-        print(f"quadwind: {exc}", file=sys.stderr)
+        say(f"quadwind: {exc}")
         return EXIT_DIVERGED
     except ConfigError as exc:
-        print(f"quadwind: error: {exc}", file=sys.stderr)
+        say(f"quadwind: error: {exc}")
         return EXIT_INPUT
     except KeyboardInterrupt:
-        print("quadwind: interrupted", file=sys.stderr)
+        say("quadwind: interrupted")
         return 130
     except Exception as exc:  # noqa: BLE001 - the last resort: still one line (cli.errors)
         return last_resort(exc)
@@ -231,7 +232,7 @@ def entry() -> None:
     try:  # a Ctrl-C while the script hashes the package to find its server: no traceback
         code = serve.forward(sys.argv[1:])  # a running `quadwind serve` of this code, if any
     except KeyboardInterrupt:
-        print("quadwind: interrupted", file=sys.stderr)
+        say("quadwind: interrupted")
         fast_exit(130)
     if code is None:
         try:

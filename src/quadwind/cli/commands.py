@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from ..schema import ConfigError
-from .errors import EXIT_DIVERGED
+from .errors import EXIT_DIVERGED, say
 
 
 def load_config(args, flies: bool = True):
@@ -63,7 +63,7 @@ def run(args, command: str) -> int:
         for line in res.headline():
             print(f"  {line}")
     if not res.status.ok:
-        print(f"quadwind: run {res.status}", file=sys.stderr)
+        say(f"quadwind: run {res.status}")
         return EXIT_DIVERGED
     return 0
 
@@ -340,7 +340,7 @@ def batch(args, command: str) -> int:
         f"{len(bad)} not ok -> {args.out}/runs.parquet"
     )
     if len(bad):
-        print(f"quadwind: {not_ok_summary(res.metrics, bad)}", file=sys.stderr)
+        say(f"quadwind: {not_ok_summary(res.metrics, bad)}")
     # a batch none of whose flights finished diverged as a whole; some not ok is a result,
     # but not a plug-in's exception (a bug, not the physics of those runs): it must be seen
     errored = bool((res.metrics["status"] == "error").any())
@@ -401,10 +401,9 @@ def sweep(args, command: str) -> int:
     if not res.complete:
         return 1
     if res.errors:  # as in a batch: a plug-in's exception is a bug, not a result
-        print(
+        say(
             f"quadwind: {res.errors} runs stopped by a plug-in's exception (status error; "
-            f"the first at {res.first_error})",
-            file=sys.stderr,
+            f"the first at {res.first_error})"
         )
         return EXIT_DIVERGED
     return 0

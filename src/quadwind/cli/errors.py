@@ -14,10 +14,21 @@ import os
 import select
 import sys
 
+from ..schema import printable
+
 EXIT_INPUT = 2
 EXIT_DIVERGED = 3  # a flight stopped early (diverged, or a plug-in raised): data kept
 EXIT_FAILED = 1
 EXIT_PIPE_CLOSED = 141  # 128 + SIGPIPE: what a shell reports for `ls | head`'s ls
+
+
+def say(line: str) -> None:
+    """Print ``line`` on stderr as one line, its control characters escaped (``\\x1b``).
+
+    Every line ``quadwind`` prints about its input names a key, file or value the user gave:
+    raw, an ESC or BEL in it would drive the terminal (retitle it, clear it).
+    """
+    print(printable(line), file=sys.stderr)
 
 
 def stdout_reader_gone() -> bool:
@@ -52,20 +63,18 @@ def last_resort(exc: BaseException) -> int:
     if os.environ.get("QUADWIND_TRACEBACK"):
         raise exc
     if isinstance(exc, MemoryError):
-        print(
+        say(
             "quadwind: error: out of memory; make the plan smaller (fewer runs, a larger "
-            "simulation.log_every, a shorter flight)",
-            file=sys.stderr,
+            "simulation.log_every, a shorter flight)"
         )
         return EXIT_INPUT
     if isinstance(exc, OSError):
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"quadwind: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        say(f"quadwind: error: {where}{exc.strerror or exc}")
         return EXIT_FAILED
     msg = " ".join(str(exc).split())[:300]
-    print(
+    say(
         f"quadwind: internal error: {type(exc).__name__}: {msg} (QUADWIND_TRACEBACK=1 shows "
-        "the traceback; please report it)",
-        file=sys.stderr,
+        "the traceback; please report it)"
     )
     return EXIT_FAILED

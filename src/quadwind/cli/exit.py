@@ -19,6 +19,8 @@ import os
 import sys
 import threading
 
+from ..schema import printable
+
 
 def _busy_threads() -> bool:
     main = threading.main_thread()
@@ -30,7 +32,7 @@ def exit_status(code) -> int:
     if code is None:
         return 0
     if not isinstance(code, int):
-        print(code, file=sys.stderr)
+        print(printable(code), file=sys.stderr)
         return 1
     return code
 

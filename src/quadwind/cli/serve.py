@@ -67,6 +67,7 @@ import time
 from pathlib import Path
 
 from ..fingerprint import PACKAGE, digest
+from ..schema import printable
 
 # settings numba, the BLAS and Python read once, when they start: a server started under
 # others must not run the command
@@ -470,7 +471,7 @@ def stop() -> int:
     """Ask the server of this code and environment to stop; 0 if one did, 1 if none runs."""
     s = connect(socket_path())
     if s is None:
-        print(f"quadwind serve: no server at {socket_path()}", file=sys.stderr)
+        print(printable(f"quadwind serve: no server at {socket_path()}"), file=sys.stderr)
         return 1
     with s:
         send(s, {"stop": True})

@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 
+from .errors import say
 from .exit import exit_status, run_exit_handlers
 from .serve import (
     POSIX,
@@ -278,7 +279,7 @@ def _child(conn: socket.socket, fds: list[int], request: dict) -> None:
             pass
     except BaseException as exc:  # noqa: BLE001 - the child must end here, whatever happened
         try:
-            print(f"quadwind: internal error in the served command: {exc!r}", file=sys.stderr)
+            say(f"quadwind: internal error in the served command: {exc!r}")
             if request["env"].get("QUADWIND_TRACEBACK"):
                 import traceback
 

@@ -23,6 +23,7 @@ from pathlib import Path
 from ... import outdir
 from ...config import ConfigError
 from ...output import write_atomic, write_text_atomic
+from ...schema import printable
 from ...tables import SWEEP_CHUNK_FILE
 from .cluster import close, connect
 from .study import MAX_CHUNK, Study, load_study, toml_literal
@@ -251,7 +252,7 @@ def run_sweep(
         Where messages go (default: print to stderr).
     """
     t0 = time.perf_counter()
-    log = log or (lambda s: print(s, file=sys.stderr))
+    log = log or (lambda s: print(printable(s, keep="\n"), file=sys.stderr))
     if isinstance(study, str):
         study = load_study(study, quick=quick)
     if workers < 0:

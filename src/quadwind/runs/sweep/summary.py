@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ...output import write_text_atomic
+from ...schema import printable
 from ...version import __version__
 from .study import Study, replay_command, toml_literal
 
@@ -202,7 +203,7 @@ def write_summary(study: Study, out, table) -> Path:
     except ImportError:
         pass  # matplotlib is optional; the tables below say everything
     sm = study.success_metric
-    L = [f"# Sweep: {study.name}", ""]
+    L = [f"# Sweep: {printable(study.name)}", ""]
     if study.description:
         L += [study.description, ""]
     L += [
@@ -262,7 +263,9 @@ def write_summary(study: Study, out, table) -> Path:
         L.append("")
     L += _worst_section(study, cols)
     path = out / "SUMMARY.md"
-    write_text_atomic(path, "\n".join(L) + "\n")
+    # the study's name, description, paths and values as given, but never a control
+    # character that a `cat SUMMARY.md` would send to the terminal
+    write_text_atomic(path, printable("\n".join(L) + "\n", keep="\n\t"))
     return path
 
 
