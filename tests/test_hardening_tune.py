@@ -317,3 +317,72 @@ def test_a_resume_of_a_folder_without_a_marker_replaces_none_of_its_files(
     assert _tune(out, objective, "--trials", "3", "--resume") == 2
     _one_line(capsys, "was not written by this tune")
     assert (out / "trials.csv").read_bytes() == before
+
+
+@pytest.mark.parametrize(
+    "sql, why",
+    [
+        ("update trial_params set param_value = 1e308 * 10", "not a number within its bounds"),
+        ("update trial_params set param_value = -1.0", "not a number within its bounds"),
+        ("update trial_values set value = 'abc'", "score = 'abc': not a number"),
+    ],
+)
+def test_a_resume_of_a_database_with_bad_values_is_one_line_naming_it(
+    tmp_path, objective, flights, capsys, sql, why
+):
+    # an infinite gain was "internal error: ValueError: `nan` is invalid value" from
+    # optuna's suggest_float, a text score a TypeError of '<' between float and str
+    import sqlite3
+
+    out = tmp_path / "t"
+    assert _tune(out, objective, "--trials", "2") == 0, capsys.readouterr().err
+    capsys.readouterr()
+    db = out / "optuna.db"
+    with sqlite3.connect(db) as con:
+        con.execute(sql)
+    con.close()
+    before = {n: (out / n).read_bytes() for n in ("tune.json", "trials.csv", "best.toml")}
+    n = len(flights)
+    assert _tune(out, objective, "--trials", "4", "--resume") == 2
+    _one_line(capsys, f"{db}: trial 0's ", why)
+    assert len(flights) == n  # refused before any trial
+    assert {n: (out / n).read_bytes() for n in before} == before
+
+
+@pytest.mark.parametrize("cut", ["finished", "cut off"])
+def test_a_resume_whose_database_is_missing_is_refused_when_trials_were_recorded(
+    tmp_path, objective, flights, capsys, cut
+):
+    # the resume started a new study: a 300-trial trials.csv became 5 trials, and
+    # best.toml, tune.json and history.png were replaced
+    out = tmp_path / "t"
+    assert _tune(out, objective, "--trials", "3") == 0, capsys.readouterr().err
+    capsys.readouterr()
+    if cut == "cut off":  # killed while it ran: tune.json says running, with no summary
+        (out / "tune.json").write_text(json.dumps({**_marker(out), "status": "running"}))
+    (out / "optuna.db").unlink()
+    before = {n: (out / n).read_bytes() for n in ("tune.json", "trials.csv", "best.toml")}
+    n = len(flights)
+    assert _tune(out, objective, "--trials", "5", "--resume") == 2
+    _one_line(capsys, f"{out / 'optuna.db'}: missing", "3 finished trials")
+    assert len(flights) == n and not (out / "optuna.db").exists()
+    assert {n: (out / n).read_bytes() for n in before} == before
+
+
+def _marker(out) -> dict:
+    meta = json.loads((out / "tune.json").read_text())
+    return {"spec": meta["spec"], "n_trials": meta["n_trials"]}
+
+
+def test_a_resume_of_a_tune_cut_off_before_its_first_trial_starts_its_study(
+    tmp_path, objective, flights, capsys
+):
+    # tune.json is written before optuna.db is made: no trial was recorded, nothing is lost
+    out = tmp_path / "t"
+    assert _tune(out, objective, "--trials", "2") == 0, capsys.readouterr().err
+    spec = json.loads((out / "tune.json").read_text())["spec"]
+    for name in ("optuna.db", "best.toml", "trials.csv", "history.png"):
+        (out / name).unlink()
+    (out / "tune.json").write_text(json.dumps({"spec": spec, "status": "running"}))
+    assert _tune(out, objective, "--trials", "2", "--resume") == 0, capsys.readouterr().err
+    assert json.loads((out / "tune.json").read_text())["n_trials"] == 2

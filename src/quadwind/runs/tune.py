@@ -33,11 +33,13 @@ Resuming
     One tune at a time works in a folder (an ``flock`` on the folder, released when the
     process ends): a second one, resumed or new, is refused; it marked the first's running
     trial failed, and the first died at its next ``tell``.  A ``tune.json`` or ``optuna.db``
-    that cannot be read as this tune's is refused in one line naming it.  ``optuna.db`` is
-    made under another name and renamed once its study exists, so a database cut off while
-    it was made (a full disk, a kill) is never taken for a study; a write that fails later
-    (a full disk) is one line naming the file, and the finished trials stay (SQLite's
-    transactions).
+    that cannot be read as this tune's is refused in one line naming it, as is an
+    ``optuna.db`` holding a gain or score no tune stores (an infinite gain, a score as
+    text), and a missing ``optuna.db`` when ``tune.json`` records finished trials.
+    ``optuna.db`` is made under another name and renamed once its study exists, so a
+    database cut off while it was made (a full disk, a kill) is never taken for a study; a
+    write that fails later (a full disk) is one line naming the file, and the finished
+    trials stay (SQLite's transactions).
 """
 
 from __future__ import annotations
@@ -335,6 +337,53 @@ def _open_study(out: Path, sampler):
         ) from None
 
 
+def _real(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and not math.isnan(v)
+
+
+def _check_trials(study, db: Path) -> None:
+    """Refuse a study holding a gain or score no tune stores (an edit of the database).
+
+    Optuna samples from every trial's gains and ranks every score: an infinite gain was a
+    ``ValueError`` deep in its sampler, a score stored as text a ``TypeError`` in ``<``.
+    """
+    redo = "tune into a new --out folder, or delete the folder's optuna.db and tune.json"
+    try:
+        trials = study.get_trials(deepcopy=False)
+    except Exception as exc:  # noqa: BLE001 (a value Optuna cannot decode: its reason is said)
+        why = _first_line(exc)
+        raise ConfigError(f"{db}: not a readable tuning study ({why}); {redo}") from None
+    for t in trials:
+        for name, v in t.params.items():
+            low = getattr(t.distributions.get(name), "low", -math.inf)
+            high = getattr(t.distributions.get(name), "high", math.inf)
+            if not (_real(v) and math.isfinite(v) and low <= v <= high):
+                raise ConfigError(
+                    f"{db}: trial {t.number}'s {name} = {v!r}: not a number within its "
+                    f"bounds [{low:g}, {high:g}]; {redo}"
+                )
+        for v in t.values or ():
+            if not _real(v):
+                raise ConfigError(f"{db}: trial {t.number}'s score = {v!r}: not a number; {redo}")
+
+
+def _refuse_lost_trials(meta: dict, db: Path) -> None:
+    """Refuse a resume whose ``tune.json`` records trials when ``optuna.db`` is gone.
+
+    Without the database the resume would start a new study and replace ``best.toml``,
+    ``trials.csv`` and ``history.png`` of the finished trials with those of the new few.
+    A tune cut off before its database was made (``tune.json`` is written first) has no
+    trial to lose, and starts again.
+    """
+    n = meta.get("n_trials")
+    if (isinstance(n, int) and n > 0) or meta.get("status") == "done":
+        many = f"{n} finished trials" if isinstance(n, int) else "its finished trials"
+        raise ConfigError(
+            f"{db}: missing, and tune.json records {many}; put the database back to "
+            "resume, or tune into a new --out folder"
+        )
+
+
 def _recover(study, optuna) -> int:
     """Mark trials cut off by a kill as failed and queue their points again."""
     n = 0
@@ -507,7 +556,10 @@ def _tune(base: Config, spec: TuneSpec, out: Path, resume: bool, progress, comma
             was = "; ".join(f"{k} {short(old.get(k))}, now {short(new[k])}" for k in diff)
             raise ConfigError(f"--resume: {out} was tuned with other settings ({was})")
         if (out / DB).exists():
-            _open_study(out, None)  # a corrupt database: refused before tune.json changes
+            # a corrupt database: refused before tune.json changes and before any trial
+            _check_trials(_open_study(out, None), out / DB)
+        else:
+            _refuse_lost_trials(meta, out / DB)
         _refuse_foreign_outputs(out)
         meta.update(spec=spec.to_json(), status="running")
         write_text_atomic(marker, json.dumps(meta, indent=1, default=float) + "\n")
