@@ -386,3 +386,18 @@ def test_a_resume_of_a_tune_cut_off_before_its_first_trial_starts_its_study(
     (out / "tune.json").write_text(json.dumps({"spec": spec, "status": "running"}))
     assert _tune(out, objective, "--trials", "2", "--resume") == 0, capsys.readouterr().err
     assert json.loads((out / "tune.json").read_text())["n_trials"] == 2
+
+
+def test_best_toml_stays_toml_when_the_command_holds_a_newline(tmp_path, flights, capsys):
+    # the command line is a comment at the top of best.toml: a newline in an argument (here
+    # the objective file's name) ended the comment, and the rest was read as TOML
+    import tomllib
+
+    objective = tmp_path / "obj\n[wind]\nspeed = 99.0\x1b.toml"
+    objective.write_text('[objective]\nmetric = "final_pos_err"\n')
+    out = tmp_path / "t"
+    assert _tune(out, str(objective), "--trials", "2") == 0, capsys.readouterr().err
+    text = (out / "best.toml").read_text()
+    assert tomllib.loads(text)["wind"]["speed"] != 99.0
+    head = text.split("\n[", 1)[0]
+    assert "\x1b" not in head and "obj\\x0a[wind]\\x0aspeed = 99.0\\x1b.toml" in head, head

@@ -58,7 +58,7 @@ import numpy as np
 from ..config import Config, ConfigError, dumps_toml, with_values
 from ..metrics import METRIC_COLUMNS, window_start
 from ..optional import require
-from ..schema import FlightStopped, read_text
+from ..schema import FlightStopped, printable, read_text
 from ..sim import Status
 from .batch import MAX_RUNS, simulate_batch
 
@@ -502,7 +502,9 @@ def best_toml(best: Config, spec: TuneSpec, summary: dict, command: str) -> str:
     gains = ", ".join(f"{k} = {v:.6g}" for k, v in summary["best_params"].items())
     head = [
         f"# quadwind tune: best of {summary['n_trials']} trials (trial {summary['best_trial']})",
-        f"# {command}" if command else "# (from the Python API)",
+        # one comment line: a newline in an argument would end it (TOML allows no control
+        # character in a comment but a tab)
+        f"# {printable(command)}" if command else "# (from the Python API)",
         f"# gains: {gains}",
         f"# training score {summary['train_score']:.6g} over runs 0..{spec.seeds - 1} of seed "
         f"{spec.seed}: quadwind batch best.toml --runs {spec.seeds} --seed {spec.seed}",
