@@ -265,3 +265,18 @@ def test_a_study_of_builtin_models_hashes_no_plugin_code(tmp_path):
 
     (tmp_path / "tiny.toml").write_text(STUDY)
     assert "plugins" not in load_study(str(tmp_path / "tiny.toml")).canonical
+
+
+def test_a_study_moved_with_its_plugin_keeps_its_hash(tmp_path):
+    def study_hash(folder):
+        folder.mkdir()
+        shutil.copy(EXAMPLES / "sine_wind.py", folder / "sine_wind.py")
+        (folder / "gusts.toml").write_text(SINE_STUDY)
+        code = (
+            "import sys; from quadwind.runs.sweep import load_study; "
+            "print(load_study(sys.argv[1], allow_plugins=True).hash)"
+        )
+        cmd = [sys.executable, "-c", code, str(folder / "gusts.toml")]
+        return subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip()
+
+    assert study_hash(tmp_path / "here") == study_hash(tmp_path / "there")

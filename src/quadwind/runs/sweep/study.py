@@ -457,15 +457,19 @@ def load_study(source: str, quick: bool = False, allow_plugins: bool = False) ->
 
 
 def _plugin_code(configs) -> dict:
-    """``{file: code digest}`` of the plug-in models ``configs`` select."""
+    """``{"family:model": code digest}`` of the plug-in models ``configs`` select.
+
+    Keyed by the model, not its file's path: a study folder moved with its plug-ins keeps
+    its results.
+    """
     from ...models.registry import FAMILIES
 
     out = {}
     for cfg in configs:
         for fam in FAMILIES:
-            src = cfg.selected(fam).source
-            if not src.get("builtin"):
-                out[str(src.get("file"))] = src.get("code", "")
+            spec = cfg.selected(fam)
+            if not spec.source.get("builtin"):
+                out[f"{fam}:{spec.name}"] = spec.source.get("code", "")
     return dict(sorted(out.items()))
 
 
