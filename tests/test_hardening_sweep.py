@@ -187,3 +187,96 @@ def test_a_grid_point_whose_replay_is_no_file_is_refused_before_the_sweep(tmp_pa
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "grid point {'wind.replay': '/dev/zero'}" in err, err
     assert "is not a regular file" in err and not out.exists()
+
+
+SINE_STUDY = """
+[plugins]
+files = ["sine_wind.py"]
+
+[study]
+name = "gusts"
+base = "hover"
+seeds = 1
+
+[study.set]
+"simulation.duration" = 0.05
+
+[grid]
+"wind.model" = ["sine-wind"]
+"wind.enabled" = [true]
+"sine-wind.speed" = [8.0, 9.0]
+"""
+
+
+def test_a_grid_may_sweep_a_key_of_a_plugin_model_the_base_does_not_select(tmp_path):
+    # the base flies the built-in wind, so its config kept no [sine-wind]: checking each
+    # grid value against it was an internal error (KeyError: 'sine-wind')
+    from quadwind.runs.sweep import load_study
+
+    shutil.copy(EXAMPLES / "sine_wind.py", tmp_path / "sine_wind.py")
+    (tmp_path / "gusts.toml").write_text(SINE_STUDY)
+    study = load_study(str(tmp_path / "gusts.toml"), allow_plugins=True)
+    assert [p.config.models["sine-wind"].speed for p in study.points] == [8.0, 9.0]
+    assert all(p.config.wind.model == "sine-wind" for p in study.points)
+
+
+def test_with_values_sets_and_selects_a_plugin_model_the_config_does_not_keep():
+    from quadwind import config as config_mod
+    from quadwind.plugins import load_files
+
+    load_files([str(EXAMPLES / "sine_wind.py")])
+    base = config_mod.load("hover")
+    assert "sine-wind" not in base.models
+    got = config_mod.with_values(base, {"sine-wind.speed": 9.0})
+    assert got.models["sine-wind"].speed == 9.0
+    assert got.models["sine-wind"].amplitude == 2.0  # the section's default
+    chosen = config_mod.with_values(base, {"wind.model": "sine-wind"})
+    want = config_mod.load("hover", ["wind.model=sine-wind"])
+    assert chosen.models.keys() == want.models.keys()
+    assert chosen.to_dict() == want.to_dict()
+
+
+def test_editing_a_studys_plugin_code_makes_it_another_study(tmp_path):
+    # the sweep reused the chunks flown with the old code: "1 already done, 0 computed"
+    plugin = tmp_path / "sine_wind.py"
+    text = (EXAMPLES / "sine_wind.py").read_text()
+    plugin.write_text(text)
+    (tmp_path / "gusts.toml").write_text(SINE_STUDY)
+
+    def study_hash():  # in a new process, as each sweep command is: one plug-in a name
+        code = (
+            "import sys; from quadwind.runs.sweep import load_study; "
+            "print(load_study(sys.argv[1], allow_plugins=True).hash)"
+        )
+        cmd = [sys.executable, "-c", code, str(tmp_path / "gusts.toml")]
+        return subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip()
+
+    first = study_hash()
+    plugin.write_text(text.replace("# cos gamma", "# the cosine of gamma"))
+    assert study_hash() == first  # a comment is no change of the code
+    flown = "return (p.W + p.A * math.sin(2.0 * math.pi * p.f * t),)"
+    assert flown in text
+    plugin.write_text(text.replace(flown, flown.replace("(p.W", "(10.0 * p.W")))
+    assert study_hash() != first
+
+
+def test_a_study_of_builtin_models_hashes_no_plugin_code(tmp_path):
+    from quadwind.runs.sweep import load_study
+
+    (tmp_path / "tiny.toml").write_text(STUDY)
+    assert "plugins" not in load_study(str(tmp_path / "tiny.toml")).canonical
+
+
+def test_a_study_moved_with_its_plugin_keeps_its_hash(tmp_path):
+    def study_hash(folder):
+        folder.mkdir()
+        shutil.copy(EXAMPLES / "sine_wind.py", folder / "sine_wind.py")
+        (folder / "gusts.toml").write_text(SINE_STUDY)
+        code = (
+            "import sys; from quadwind.runs.sweep import load_study; "
+            "print(load_study(sys.argv[1], allow_plugins=True).hash)"
+        )
+        cmd = [sys.executable, "-c", code, str(folder / "gusts.toml")]
+        return subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip()
+
+    assert study_hash(tmp_path / "here") == study_hash(tmp_path / "there")
