@@ -19,6 +19,7 @@ import tracemalloc
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_hardening_input import refuse
 
 import quadwind
 from quadwind.cli import main
@@ -27,19 +28,6 @@ from quadwind.config import load as load_config
 from quadwind.models.wind.replay import read_replay
 
 REPLAY = ["--set", "wind.enabled=true"]
-
-
-def refused(args, tmp_path, capsys, *words):
-    """``quadwind args --out tmp/out``: exit 2, one line holding ``words``, nothing written."""
-    out = tmp_path / "out"
-    code = main([*args, "--out", str(out)])
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert err.startswith("quadwind: error: ") and err.count("\n") == 1, err
-    for w in words:
-        assert w in err, err
-    assert not out.exists()
-    return err
 
 
 def _limited():
@@ -74,7 +62,7 @@ def test_a_replay_that_is_not_a_regular_file_is_refused_before_it_is_opened(tmp_
 def test_an_unreadable_replay_names_the_file(tmp_path, capsys):
     # /proc/self/mem is a regular file whose first read fails: "Input/output error", exit 1,
     # without the file's name
-    err = refused(
+    err = refuse(
         ["run", "hover", *REPLAY, "--set", "wind.replay=/proc/self/mem"],
         tmp_path,
         capsys,
@@ -90,7 +78,7 @@ def test_a_large_replay_is_estimated_from_its_size_before_it_is_read(tmp_path, c
     f = tmp_path / "mast.csv"
     f.write_bytes(b"t,u,v,w\n0")
     os.truncate(f, 256 << 20)
-    err = refused(
+    err = refuse(
         ["run", "hover", *REPLAY, "--set", f"wind.replay={f}", "--max-memory", "1G"],
         tmp_path,
         capsys,
@@ -117,7 +105,7 @@ def test_a_line_too_long_for_a_row_is_refused_without_holding_it(tmp_path, capsy
     assert "one-line.csv" in msg and "row 2: longer than 1,048,576 characters" in msg, msg
     assert peak < 64 << 20, f"{peak / 2**20:.0f} MiB held to refuse it"
     # the command line refuses it the same way, once the estimate fits
-    refused(
+    refuse(
         ["run", "hover", *REPLAY, "--set", f"wind.replay={f}", "--max-memory", "1T"],
         tmp_path,
         capsys,
@@ -151,7 +139,7 @@ def test_a_nul_byte_in_a_string_is_one_line_exit_2(tmp_path, capsys, how):
         f = tmp_path / "nul.toml"
         f.write_text('base = "hover"\n' + text)
         args += [str(f), "--allow-plugins"]
-    refused(args, tmp_path, capsys, "'a\\x00b", "holds a NUL byte", "without NUL bytes")
+    refuse(args, tmp_path, capsys, "'a\\x00b", "holds a NUL byte", "without NUL bytes")
 
 
 def test_a_nul_byte_from_python_is_a_config_error():

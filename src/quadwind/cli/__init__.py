@@ -40,18 +40,17 @@ def _add_plugin_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_set_arg(p: argparse.ArgumentParser, help: str) -> None:
+    p.add_argument(
+        "--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE", help=help
+    )
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "config", help="built-in scenario id (see 'quadwind scenario list') or TOML file"
     )
-    p.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override one config value (repeatable), e.g. --set controller.kind=pd",
-    )
+    _add_set_arg(p, "override one config value (repeatable), e.g. --set controller.kind=pd")
     p.add_argument("--seed", type=int, default=None, help="shorthand for --set simulation.seed=N")
     p.add_argument("--max-memory", default=None, metavar="SIZE", help="e.g. 2G (default: free)")
     _add_plugin_args(p)
@@ -199,14 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SCENARIO",
         help="built-in scenario id or TOML file (repeatable)",
     )
-    p.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override one config value of every SCENARIO (repeatable)",
-    )
+    _add_set_arg(p, "override one config value of every SCENARIO (repeatable)")
     p.add_argument("--jobs", type=int, default=0, help="processes (0 = all cores)")
     _add_plugin_args(p)
     p.set_defaults(func=commands.compile_kernels)
