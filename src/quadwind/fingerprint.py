@@ -215,12 +215,6 @@ def jitted_files() -> list[Path]:
     return [PACKAGE / rel for rel, (_c, jitted, _i) in _graph(PACKAGE).items() if jitted]
 
 
-@lru_cache(maxsize=1)
-def jitted_fingerprint() -> str:
-    """Hash of the code (:func:`code_digest`) of :func:`jitted_files`."""
-    return dependency_digest(_graph(PACKAGE))
-
-
 def write_new(path: Path, data: bytes) -> Path:
     """Write ``data`` into a new hidden file beside ``path``, to be renamed into place.
 
@@ -309,8 +303,7 @@ def point_numba_cache() -> None:
     """
     if os.environ.get("NUMBA_CACHE_DIR") or not os.environ.get("QUADWIND_CACHE_DIR"):
         return
-    kernels = os.path.join(os.path.dirname(os.path.abspath(__file__)), "kernels")
-    if _writable(os.path.join(kernels, "__pycache__")):
+    if _writable(str(SOURCE / "kernels" / "__pycache__")):
         return
     os.environ["NUMBA_CACHE_DIR"] = os.path.join(os.environ["QUADWIND_CACHE_DIR"], "numba")
 
@@ -346,8 +339,7 @@ def refresh_numba_cache() -> None:
         now = {rel: dependency_digest([rel]) for rel, (_c, jitted, _i) in graph.items() if jitted}
         # where numba caches this package's code: its __pycache__, or elsewhere for a
         # read-only install or a NUMBA_CACHE_DIR (what it compiled there goes stale too)
-        source = SOURCE
-        stamp = numba_cache_folder(source / "kernels") / STAMP
+        stamp = numba_cache_folder(SOURCE / "kernels") / STAMP
         try:
             before = json.loads(stamp.read_text())
         except (OSError, ValueError):
@@ -359,7 +351,7 @@ def refresh_numba_cache() -> None:
             return
         for rel, key in now.items():
             if files.get(rel) != key:
-                src = source / rel
+                src = SOURCE / rel
                 for pat in ("*.nbi", "*.nbc"):
                     for f in numba_cache_folder(src.parent).glob(f"{src.stem}.{pat}"):
                         f.unlink(missing_ok=True)

@@ -26,7 +26,6 @@ from .dispatch import (
     announce_if_compiling,
     compile_guard,
     flight_kernel,
-    is_compiled,
     prepare,
 )
 from .kernels import log as log_mod
@@ -721,27 +720,32 @@ def run_kernel(
     if users:  # the kernel writes a row's time last: a row with its time is whole
         log[:, 0] = math.nan
     call = (*args, rng, nbuf, log)
-    t0 = time.perf_counter()
-    with compile_guard(fn, call):  # another process compiling: wait
-        announce_if_compiling(fn, args=call)
-        try:
-            with plugins.compiling(specs):
-                _, how = prepare(fn, call)
-                t1 = time.perf_counter()
-                code, nrow, fail_time = fn(*call)
-            if timing is not None:
-                timing["compile_s"] = t1 - t0 if how else 0.0
-                timing["compile"] = how
-                timing["kernel_s"] = time.perf_counter() - t1
-        except plugins.RaisedInFlight as exc:
-            if not is_compiled(fn, call):  # raised while compiling: not a flight
-                raise
-            # the data flown up to the exception is kept, as a divergence keeps its own
-            unwritten = np.flatnonzero(np.isnan(log[:, 0]))
-            nrow = int(unwritten[0]) if len(unwritten) else len(log)
-            last = float(log[nrow - 1, 0]) if nrow else 0.0
-            return log[:nrow], Status("error", last, str(exc))
+    compiled = _compile(fn, call, specs)
+    t1 = time.perf_counter()
+    try:
+        with plugins.compiling(specs):
+            code, nrow, fail_time = fn(*call)
+    except plugins.RaisedInFlight as exc:
+        # the data flown up to the exception is kept, as a divergence keeps its own
+        unwritten = np.flatnonzero(np.isnan(log[:, 0]))
+        nrow = int(unwritten[0]) if len(unwritten) else len(log)
+        last = float(log[nrow - 1, 0]) if nrow else 0.0
+        return log[:nrow], Status("error", last, str(exc))
+    if timing is not None:
+        timing.update(compiled, kernel_s=time.perf_counter() - t1)
     return log[:nrow], status_of(code, fail_time)
+
+
+def _compile(fn, call: tuple, specs, announce: bool = True) -> dict:
+    """Give ``fn`` machine code for the types of ``call`` (compiled, or loaded from numba's
+    cache), waiting for another process compiling it; return :func:`run_kernel`'s timing."""
+    t0 = time.perf_counter()
+    with compile_guard(fn, call):  # another process compiling it: wait, then load
+        if announce:
+            announce_if_compiling(fn, args=call)
+        with plugins.compiling(specs):
+            _, how = prepare(fn, call)
+    return {"compile_s": time.perf_counter() - t0 if how else 0.0, "compile": how}
 
 
 def kernel_call(cfg: Config, args: KernelArgs | None = None) -> tuple:
@@ -776,14 +780,7 @@ def compile_kernel(cfg: Config, args: KernelArgs | None = None, announce: bool =
         ``"loaded"`` or ``""``), as :func:`run_kernel`'s ``timing``.
     """
     fn, call = kernel_call(cfg, args)
-    specs = [cfg.selected(f) for f in FLIGHT_FAMILIES]
-    t0 = time.perf_counter()
-    with compile_guard(fn, call):  # another process compiling it: wait, then load
-        if announce:
-            announce_if_compiling(fn, args=call)
-        with plugins.compiling(specs):
-            _, how = prepare(fn, call)
-    return {"compile_s": time.perf_counter() - t0 if how else 0.0, "compile": how}
+    return _compile(fn, call, [cfg.selected(f) for f in FLIGHT_FAMILIES], announce)
 
 
 def simulate(config: Config, *, seed: int | None = None) -> Result:
