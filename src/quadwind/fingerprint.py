@@ -66,6 +66,11 @@ def code_digest(text: str) -> str:
         tree = ast.parse(text)
     except SyntaxError:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return _tree_digest(tree)
+
+
+def _tree_digest(tree: ast.Module) -> str:
+    """:func:`code_digest` of a parsed module (its docstrings are taken out of ``tree``)."""
     for node in ast.walk(tree):
         if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
             body = node.body
@@ -108,11 +113,15 @@ def package_imports(text: str, module: str | None = None, root: Path | None = No
     its relative imports; a plug-in (None) has only absolute ones.  ``from X import y``
     counts ``X`` and, when ``y`` is a submodule of ``X``, ``X.y`` too.
     """
-    root = PACKAGE if root is None else root
     try:
         tree = ast.parse(text)
     except SyntaxError:
         return set()
+    return _tree_imports(tree, module, PACKAGE if root is None else root)
+
+
+def _tree_imports(tree: ast.Module, module: str | None, root: Path) -> set:
+    """:func:`package_imports` of a parsed module."""
     out = set()
     for node in ast.walk(tree):
         names = []
@@ -140,7 +149,12 @@ def _scan(root: Path, rel: str, text: str) -> tuple:
     # a package's __init__ resolves its relative imports from the package itself
     own = module + ".__init__" if init else module
     jitted = any(m in text for m in _JIT_MARKS)
-    return code_digest(text), jitted, sorted(package_imports(text, own, root))
+    try:  # parsed once for both: the code's digest and the package files it imports
+        tree = ast.parse(text)
+    except SyntaxError:
+        return code_digest(text), jitted, []
+    imports = _tree_imports(tree, own, root)
+    return _tree_digest(tree), jitted, sorted(imports)
 
 
 @lru_cache(maxsize=4)
