@@ -141,10 +141,8 @@ def write_core(row, t, x, Om, Omc, qd, U1, u2, rd, psi, veh, aero, turbB, dist, 
         m_a = aw[3]
     else:  # the right-hand side skipped them; the row still reports the relative wind
         Wb = relative_wind(x, R, vw, turbB)  # Eq. (38)
+        # zeros (scale 0): aero.drag_axes, factors >= 0, would leave them as they are
         f_a, m_a = aero_wrench(Wb, aero.rho, aero.C_D, aero.C_M, aero.scale)
-        if aero.anisotropic:
-            ax = aero.drag_axes
-            f_a = (f_a[0] * ax[0], f_a[1] * ax[1], f_a[2] * ax[2])
     Dinj, Tinj = injected(dist, t)
     m_b = m_a  # the moment that goes through J^-1
     if aero.moment_by_mass:  # T holds m_a / m, as the plant feels it (kernels.dynamics)
