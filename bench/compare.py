@@ -93,6 +93,8 @@ try:
         a = sim.kernel_args(cfg)
         buf = np.empty((sim.n_log_rows(cfg), a.lay.ncol))
         k = flight_kernel(cfg)
+        if hasattr(sim, "flight"):  # a short-form law called by its address
+            k, a = sim.flight(cfg, a)
         if hasattr(sim, "sensor_rng"):  # the sensors' own stream (None without sensors)
             return lambda: k(*a, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), buf), len(buf)
         if hasattr(sim, "turbulence_rng"):  # the normals drawn in the kernel
@@ -132,7 +134,12 @@ a = sim.kernel_args(cfg)
 buf = np.empty((sim.n_log_rows(cfg), a.lay.ncol))
 k = flight_kernel(cfg)
 t0 = clock()
-k(*a, *sim.turbulence_rng(cfg), buf)
+if hasattr(sim, "flight"):  # a short-form law called by its address: compiled here
+    k, a = sim.flight(cfg, a)
+if hasattr(sim, "sensor_rng"):
+    k(*a, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), buf)
+else:
+    k(*a, *sim.turbulence_rng(cfg), buf)
 print("RESULT " + json.dumps({"compile_s": clock() - t0,
                               "misses": sum(k.stats.cache_misses.values())}))
 """

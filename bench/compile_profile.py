@@ -51,16 +51,15 @@ def main(argv=None) -> int:
     import numpy as np
 
     from quadwind import sim
-    from quadwind.dispatch import flight_kernel
 
     cfg = _scenario.load("compile_profile", a.scenario, a.set)
     if cfg is None:
         return 2
     args = sim.kernel_args(cfg)
     buf = np.empty((sim.n_log_rows(cfg), args.lay.ncol))
-    kernel = flight_kernel(cfg)
     t0 = time.thread_time()
-    kernel(*args, *sim.turbulence_rng(cfg), buf)
+    kernel, args = sim.flight(cfg, args)  # a short-form law compiles alone here
+    kernel(*args, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), buf)
     print(f"compile and one flight: {time.thread_time() - t0:.1f} s (thread CPU)")
     # nested inlining counts a callee inside its caller's time too
     print("\nnumba's untyped inlining, per callee (nested calls counted in their callers):")

@@ -38,9 +38,9 @@ from quadwind.dispatch import flight_kernel
 cfg = quadwind.load(sys.argv[1], json.loads(sys.argv[2]) + ["simulation.duration=1.0"])
 a = sim.kernel_args(cfg)
 buf = np.empty((sim.n_log_rows(cfg), a.lay.ncol))
-k = flight_kernel(cfg)
 c0, w0 = time.thread_time(), time.perf_counter()
-k(*a, *sim.turbulence_rng(cfg), buf)
+k, a = sim.flight(cfg, a)  # a short-form law compiles alone here
+k(*a, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), buf)
 print("RESULT " + json.dumps({"cpu_s": time.thread_time() - c0,
                               "wall_s": time.perf_counter() - w0,
                               "misses": sum(k.stats.cache_misses.values())}))

@@ -336,13 +336,12 @@ def time_kernel(cfg, K: int) -> list:
     """Wall times of ``K`` calls of ``cfg``'s flight kernel alone (bundles, noise generator
     and log buffer made beforehand; one warm-up call first)."""
     from quadwind import sim
-    from quadwind.dispatch import flight_kernel
 
     args = sim.kernel_args(cfg)
     buf = np.empty((sim.n_log_rows(cfg), args.lay.ncol))
-    kernel = flight_kernel(cfg)
-    kernel(*args, *sim.turbulence_rng(cfg), buf)
-    return timed(lambda: kernel(*args, *sim.turbulence_rng(cfg), buf), K)
+    kernel, args = sim.flight(cfg, args)
+    kernel(*args, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), buf)
+    return timed(lambda: kernel(*args, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), buf), K)
 
 
 def kernel_row(name: str, cfg, walls: list) -> Row:

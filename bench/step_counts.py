@@ -47,11 +47,10 @@ for seconds in (1.0, None):
     if seconds is None:  # 1 s + steps
         dur = 1.0 + int(steps) * cfg.simulation.dt
         cfg = quadwind.load(scenario, sets + [f"simulation.duration={dur!r}"])
-    args = sim.kernel_args(cfg)
+    kernel, args = sim.flight(cfg, sim.kernel_args(cfg))
     flights.append((cfg, args, np.empty((sim.n_log_rows(cfg), args.lay.ncol))))
-kernel = flight_kernel(flights[0][0])
 for cfg, args, log in flights:  # first calls and first touches of the logs, not counted
-    kernel(*args, *sim.turbulence_rng(cfg), log)
+    kernel(*args, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), log)
 if mode == "warm":  # the run outside valgrind that fills the cache
     sys.exit(0)
 pid = str(os.getpid())

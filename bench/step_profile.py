@@ -34,20 +34,21 @@ def child(scenario: str, sets: list[str], reps: int) -> int:
     from numba.core.runtime import nrt
 
     from quadwind import sim
-    from quadwind.dispatch import flight_kernel
 
     cfg = _scenario.load("step_profile", scenario, sets)
     if cfg is None:
         return 2
     args = sim.kernel_args(cfg)
     log = np.empty((sim.n_log_rows(cfg), args.lay.ncol))
-    kernel = flight_kernel(cfg)
-    kernel(*args, *sim.turbulence_rng(cfg), log)  # compile or load before the samples count
+    kernel, args = sim.flight(cfg, args)
+    kernel(
+        *args, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), log
+    )  # compile or load before the samples count
     lib = nrt.rtsys.library
     for name in ("NRT_incref", "NRT_decref"):
         print(f"{name} {lib.get_pointer_to_function(name):#x}", flush=True)
     for _ in range(reps):
-        kernel(*args, *sim.turbulence_rng(cfg), log)
+        kernel(*args, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), log)
     return 0
 
 

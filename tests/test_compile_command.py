@@ -114,11 +114,16 @@ def test_compile_flies_each_kernel_once_whatever_the_configs_that_share_it(tmp_p
     ]
     assert "gusts" in found[2].models and "gusts" not in found[0].models
     assert found[3].models.endswith("6 rotors, faults")
-    # one module for rsmc's three signatures, one for pd's: two processes would do
-    assert found[0].module == found[2].module == found[3].module != found[1].module
+    # the loop is one generated module for every law called by address; what compiles apart
+    # is the law of each structure: rsmc's quadrotor law (two signatures of the loop, one
+    # worker), pd's, and rsmc's hexarotor law (its vehicle model has six rotors)
+    loops = {k.module.split()[0] for k in found}
+    assert len(loops) == 1 and all(k.module.split()[1].startswith("law_") for k in found)
+    assert found[0].module == found[2].module
+    assert len({found[0].module, found[1].module, found[3].module}) == 3
     for k in found:  # as in an empty cache
         k.cached = False
-    assert processes(found, 8) == 2 and processes(found, 1) == 1
+    assert processes(found, 8) == 3 and processes(found, 1) == 1
 
 
 def test_the_default_compile_covers_every_builtin_scenario_and_the_reproduction():

@@ -18,11 +18,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import memory, plugins
+from . import address, memory, plugins
 from . import metrics as metrics_mod
 from .config import Config, ConfigError, config_hash  # noqa: F401  (sim.config_hash)
 from .dispatch import (
     announce_if_compiling,
+    by_address,
     compile_guard,
     flight_kernel,
     flight_specs,
@@ -36,7 +37,7 @@ from .kernels.quat import quat_from_euler
 from .kernels.rotors import allocation_matrix, inertia_from_arms
 from .kernels.rotors import hover_speed as hover_rotor_speed
 from .kernels.sensing import ESTIMATE_COLUMNS, raw_columns
-from .kernels.status import STATUS_OK, STATUS_REASONS
+from .kernels.status import STATUS_LAW, STATUS_OK, STATUS_REASONS
 from .models.registry import Context
 from .schema import whole_number
 from .state import make_state
@@ -764,13 +765,14 @@ def run_kernel(
     rng, nbuf = turbulence_rng(cfg, seed_seq)
     if log is None:
         log = np.empty((n_log_rows(cfg), args.lay.ncol))
-    fn = flight_kernel(cfg)
+    law_timing: dict = {}
+    fn, fargs = flight(cfg, args, timing=law_timing)
     specs = list(flight_specs(cfg).values())
     users = plugins.user_specs(specs)
     if users:  # the kernel writes a row's time last: a row with its time is whole
         log[:, 0] = math.nan
-    call = (*args, sensor_rng(cfg, seed_seq), rng, nbuf, log)
-    compiled = _compile(fn, call, specs)
+    call = (*fargs, sensor_rng(cfg, seed_seq), rng, nbuf, log)
+    compiled = _with_law(_compile(fn, call, specs), law_timing)
     t1 = time.perf_counter()
     try:
         with plugins.compiling(specs):
@@ -783,7 +785,61 @@ def run_kernel(
         return log[:nrow], Status("error", last, str(exc))
     if timing is not None:
         timing.update(compiled, kernel_s=time.perf_counter() - t1)
+    if code == STATUS_LAW:
+        return log[:nrow], _law_raised(cfg.selected("controller"), fail_time)
     return log[:nrow], status_of(code, fail_time)
+
+
+def flight(cfg: Config, args: KernelArgs, compile: bool = True, timing: dict | None = None):
+    """``(kernel, arguments)`` of ``cfg``'s flight: a short-form law called by its address.
+
+    The law is compiled alone (or loaded) here, and its bundle
+    (:class:`quadwind.kernels.address.LawByAddress`) takes the place of the controller's
+    parameters, its memory an array; ``compile=False``: the arguments' types only (the
+    law's address 0).  A law whose parameters cannot cross a buffer, a full-form controller,
+    or a run with numba's JIT off: the kernel with the controller in it, and ``args``.
+    """
+    spec = cfg.selected("controller")
+    if not by_address(spec):
+        return flight_kernel(cfg), args
+    if not address.addressable(args.cp):
+        return flight_kernel(cfg, inline=True), args
+    bundle = address.law_bundle(
+        spec, args.cp, args.cveh, args.mem0, args.lay.n_ctrl, compile=compile, timing=timing
+    )
+    return flight_kernel(cfg), args._replace(cp=bundle, mem0=np.array(args.mem0, dtype=float))
+
+
+def law_of(cfg: Config, args: KernelArgs) -> tuple[str | None, bool]:
+    """The generated module of ``cfg``'s law compiled alone (``None``: the controller is in
+    the kernel), and whether its machine code is in memory or cached."""
+    spec = cfg.selected("controller")
+    if not by_address(spec) or not address.addressable(args.cp):
+        return None, True
+    shape = (spec, args.cp, args.cveh, len(args.mem0), args.lay.n_ctrl)
+    return address.shim_stem(*shape), address.shim_cached(*shape)
+
+
+def _with_law(compiled: dict, law: dict) -> dict:
+    """The kernel's compile timing with the law's (compiled alone) added to it."""
+    if not law.get("law"):
+        return compiled
+    hows = (compiled["compile"], law["law"])
+    how = "compiled" if "compiled" in hows else "loaded"
+    return {"compile_s": compiled["compile_s"] + law["law_s"], "compile": how}
+
+
+def _law_raised(spec, fail_time: float) -> Status:
+    """The status of a flight whose controller law (compiled alone) raised."""
+    who = f"controller model {spec.name!r}"
+    if not spec.source.get("builtin", True):
+        who = f"plug-in {spec.source.get('file')}: {who}"
+    return Status(
+        "error",
+        float(fail_time),
+        f"{who}: its law raised an exception in the flight (NUMBA_DISABLE_JIT=1 runs it as "
+        "Python, with a traceback)",
+    )
 
 
 def _compile(fn, call: tuple, specs, announce: bool = True) -> dict:
@@ -807,7 +863,8 @@ def kernel_call(cfg: Config, args: KernelArgs | None = None) -> tuple:
     if args is None:
         args = kernel_args(cfg)
     log = np.empty((1, args.lay.ncol))
-    return flight_kernel(cfg), (*args, sensor_rng(cfg), *turbulence_rng(cfg), log)
+    fn, fargs = flight(cfg, args, compile=False)
+    return fn, (*fargs, sensor_rng(cfg), *turbulence_rng(cfg), log)
 
 
 def compile_kernel(cfg: Config, args: KernelArgs | None = None, announce: bool = True) -> dict:
@@ -829,8 +886,12 @@ def compile_kernel(cfg: Config, args: KernelArgs | None = None, announce: bool =
         ``compile_s`` (0 when the kernel was in memory) and ``compile`` (``"compiled"``,
         ``"loaded"`` or ``""``), as :func:`run_kernel`'s ``timing``.
     """
+    if args is None:
+        args = kernel_args(cfg)
+    law: dict = {}
+    flight(cfg, args, timing=law)  # the law alone first (no lock: another law's loop may wait)
     fn, call = kernel_call(cfg, args)
-    return _compile(fn, call, list(flight_specs(cfg).values()), announce)
+    return _with_law(_compile(fn, call, list(flight_specs(cfg).values()), announce), law)
 
 
 def simulate(config: Config, *, seed: int | None = None) -> Result:

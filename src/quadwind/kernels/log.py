@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import njit, types
 from numba.extending import overload
 
 from .dynamics import injected, relative_wind
@@ -181,6 +181,7 @@ def write_block(row, start, values):
 @overload(write_block, inline="always")
 def _write_block(row, start, values):
     # an empty tuple cannot be indexed, even in a loop that never runs: dispatch on its type
-    if len(values) == 0:
+    # (an array, a law's diagnostics called by address, is indexed at run time)
+    if not isinstance(values, types.Array) and len(values) == 0:
         return lambda row, start, values: None
     return write_block

@@ -31,11 +31,19 @@ from numba.extending import overload
 
 from ..measurement import NCH, NM
 from ..state import NX
+from .address import law_failed, prepare_law
 from .borrow import borrow, release
 from .dynamics import motor_advance, motor_sq_into, rhs_into, rk4_finish, stage_into
 from .log import write_block, write_core
 from .sensing import estimate_errors, specific_force
-from .status import STATUS_ESTIMATOR, STATUS_NONFINITE, STATUS_OK, STATUS_POSITION, STATUS_RATE
+from .status import (
+    STATUS_ESTIMATOR,
+    STATUS_LAW,
+    STATUS_NONFINITE,
+    STATUS_OK,
+    STATUS_POSITION,
+    STATUS_RATE,
+)
 from .wind import gust_velocity
 
 
@@ -261,7 +269,10 @@ def bind(
             dst = Om0.copy()
         else:
             dst = Omc
-        U1, u2, qd, mem, cdiag = ctrl_step(cp, cveh, 0.0, xc, Omi, acci, rd, psi, mem0, dst)
+        # a law called by address gets this flight's buffers (kernels.address); any other
+        # controller its bundle and memory as they are
+        cpw, mem = prepare_law(cp, mem0)
+        U1, u2, qd, mem, cdiag = ctrl_step(cpw, cveh, 0.0, xc, Omi, acci, rd, psi, mem, dst)
         if len(cdiag) != lay.n_ctrl:
             raise ValueError("run_flight: the controller's diagnostics differ from its columns")
 
@@ -286,8 +297,12 @@ def bind(
                         acci = ((acch[0], acch[1], acch[2]), (acch[3], acch[4], acch[5]))
                 if k % sim.hold == 0:
                     U1, u2, qd, mem, cdiag = ctrl_step(
-                        cp, cveh, t, xc, Omi, acci, rd, psi, mem, dst
+                        cpw, cveh, t, xc, Omi, acci, rd, psi, mem, dst
                     )
+            if law_failed(cpw):  # the law raised (by address; else no such code)
+                status = STATUS_LAW
+                fail_time = t
+                break
             if delayed:
                 slot = k % (nd + 1)
                 for i in range(nrot):

@@ -118,8 +118,8 @@ def kernels(jobs, skip_bad: bool = False) -> list[Kernel]:
     :class:`~quadwind.config.ConfigError`, or with ``skip_bad`` is left out (its flight
     will say what is wrong, where it would have without this).
     """
-    from ..dispatch import _key, _signature, flight_specs, is_compiled
-    from ..sim import kernel_args, kernel_call
+    from ..dispatch import _signature, is_compiled
+    from ..sim import kernel_args, kernel_call, law_of
 
     configs = []
     for job in jobs:  # all refusals before any kernel file
@@ -133,7 +133,10 @@ def kernels(jobs, skip_bad: bool = False) -> list[Kernel]:
     for job, cfg, args in configs:
         fn, call = kernel_call(cfg, args)
         sig = _signature(fn, call) if hasattr(fn, "overloads") else None  # JIT off: no types
-        module = _key("flight", flight_specs(cfg), cfg.controller.delay > 0)
+        # the loop's generated module, and the law compiled alone that it calls (if any):
+        # the laws of one loop compile side by side, each in its own worker
+        law, law_cached = law_of(cfg, args)
+        module = f"{getattr(fn, '__module__', '')} {law or ''}"
         what = (module, str(sig))
         if what in seen:
             k = seen[what]
@@ -144,7 +147,7 @@ def kernels(jobs, skip_bad: bool = False) -> list[Kernel]:
         seen[what] = Kernel(
             job,
             _models(cfg, len(args.Om0)),
-            cached=is_compiled(fn, call),
+            cached=is_compiled(fn, call) and law_cached,
             module=module,
             shown=job.label(),
         )
