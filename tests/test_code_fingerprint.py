@@ -3,12 +3,14 @@
 A comment, a docstring or a reformatting is no change of code (``fingerprint.code_digest``);
 an edit of one file changes the dependency digest of the files that import it, at any depth,
 and of no other; a plug-in edited only in its comments loads the machine code compiled
-before, in a new process, and an edit of one line of its arithmetic compiles again.
+before, in a new process, and an edit of one line of its arithmetic compiles again: a
+controller's law alone (it is called by address), not the flight loop.
 """
 
 import os
 import textwrap
 
+import numpy as np
 from test_plugins import PROBE_WIND, WIND_V1, _probe
 
 from quadwind import fingerprint
@@ -135,3 +137,128 @@ def test_a_copy_of_a_plugin_elsewhere_names_its_own_file(tmp_path):
     assert get("trajectory", "copied-path").source["file"] == str(first.resolve())
     plugins.load_file(second)
     assert get("trajectory", "copied-path").source["file"] == str(second.resolve())
+
+
+LAW_V1 = textwrap.dedent(
+    """
+    from dataclasses import dataclass
+    from typing import NamedTuple
+
+    from numba import njit
+
+    from quadwind.models import Controller, register
+    from quadwind.schema import param
+
+    TOKEN = {token}
+
+
+    @dataclass(frozen=True)
+    class Gains:
+        k: float = param(2.0, doc="height gain, 1/s^2")
+
+
+    class P(NamedTuple):
+        k: float
+        token: float
+
+
+    def build(ctx, section):
+        return P(section.k, TOKEN)
+
+
+    @njit(cache=True)
+    def law(p, veh, t, x, rd, psi, mem):
+        U1 = veh.m * (veh.g + p.k * (rd[0][2] - x[2]) - 2.0 * x[5])
+        return U1, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), mem, (p.token,)
+
+
+    register(
+        Controller(
+            name="probe-law",
+            law=law,
+            build=build,
+            section=Gains,
+            columns=(("probe_token", "-", "the plug-in's token"),),
+        )
+    )
+    """
+)
+
+PROBE_LAW = """
+import json, sys
+import numpy as np
+import quadwind
+from quadwind import plugins, sim
+plugins.load_files([sys.argv[1]])
+cfg = quadwind.load("hover", ["controller.kind=probe-law", "simulation.duration=0.05"])
+args = sim.kernel_args(cfg)
+law = {}
+fn, fargs = sim.flight(cfg, args, timing=law)
+log = np.empty((sim.n_log_rows(cfg), args.lay.ncol))
+call = (*fargs, sim.sensor_rng(cfg), *sim.turbulence_rng(cfg), log)
+loop = sim._compile(fn, call, list(sim.flight_specs(cfg).values()), announce=False)
+code, n, _ = fn(*call)
+u1 = [c[0] for c in sim.columns(cfg)].index("U1")
+print(json.dumps({"law": law["law"], "loop": loop["compile"], "U1": float(log[n - 1, u1])}))
+"""
+
+
+def test_a_controller_law_edit_compiles_the_law_alone_and_a_comment_compiles_nothing(tmp_path):
+    # the suite's own cache: the loop of every short-form law may be there already, or not;
+    # the law's token makes it new to any cache
+    import secrets
+
+    script = tmp_path / "probe.py"
+    script.write_text(PROBE_LAW)
+    plugin = tmp_path / "probe_law.py"
+    token = float(secrets.randbits(40))
+    plugin.write_text(LAW_V1.replace("{token}", repr(token)))
+    first = _probe(script, plugin, dict(os.environ))
+    assert first["law"] == "compiled"
+    # a comment, a docstring: the law's machine code loads, and so does the loop
+    cosmetic = LAW_V1.replace("TOKEN = {token}", "# a token\nTOKEN = {token}  # new to a cache")
+    cosmetic = cosmetic.replace(
+        "def law(p, veh, t, x, rd, psi, mem):\n",
+        'def law(p, veh, t, x, rd, psi, mem):\n    """Height only."""\n',
+    )
+    plugin.write_text(cosmetic.replace("{token}", repr(token)))
+    second = _probe(script, plugin, dict(os.environ))
+    assert (second["law"], second["loop"]) == ("loaded", "loaded"), second
+    assert second["U1"] == first["U1"]
+    # one line of arithmetic: the law compiles, alone; the loop is the one in the cache
+    edited = cosmetic.replace("(veh.g + p.k", "(1.01 * veh.g + p.k")
+    plugin.write_text(edited.replace("{token}", repr(token)))
+    third = _probe(script, plugin, dict(os.environ))
+    assert (third["law"], third["loop"]) == ("compiled", "loaded"), third
+    assert third["U1"] != first["U1"]  # and the new code flies
+
+
+def test_a_law_that_raises_by_address_stops_its_flight_keeps_its_rows_and_names_itself(
+    tmp_path,
+):
+    import math
+
+    import quadwind
+    from quadwind import plugins
+
+    # from t = 0.025 s the law divides by zero: numba raises ZeroDivisionError in the cfunc
+    text = (
+        LAW_V1.replace("{token}", "1.5")
+        .replace(
+            "    return U1,",
+            "    U1 = U1 / (0.03 - t) if t < 0.025 else U1 / (t - t)\n    return U1,",
+        )
+        .replace('name="probe-law"', 'name="raising-law"')
+    )
+    plugin = tmp_path / "raising_law.py"
+    plugin.write_text(text)
+    plugins.load_files([plugin])
+    cfg = quadwind.load("hover", ["controller.kind=raising-law", "simulation.duration=0.1"])
+    res = quadwind.simulate(cfg)
+    assert res.status.state == "error" and not res.status.ok
+    assert str(plugin) in res.status.reason and "'raising-law'" in res.status.reason
+    assert "its law raised an exception" in res.status.reason
+    # it stops at the step whose law raised, 0.025 s; the rows before it are kept
+    assert math.isclose(res.status.time, 0.025, abs_tol=1e-12)
+    assert len(res) == 25 and math.isclose(res.t[-1], 0.024, abs_tol=1e-12)
+    assert np.isfinite(res.data).all()
