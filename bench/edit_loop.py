@@ -1,6 +1,6 @@
 """The plug-in author's edit-fly loop, timed: fly, edit, fly again, in new processes.
 
-    python bench/edit_loop.py [--duration S] [--rounds R]
+    python bench/edit_loop.py [--duration S] [--rounds R] [--baseline REV]
 
 A copy of ``examples/plugins/rsmc_user.py`` flies ``paper-s1`` (``quadwind run``, a new
 process each time, ``QUADWIND_SERVER=off``) into a private, empty quadwind cache (the
@@ -46,43 +46,78 @@ def _fly(plugin: Path, out: Path, env: dict, duration: float) -> tuple[float, fl
     return wall, cpu
 
 
+class _Side:
+    """One checkout's edit loop: its own cache, its own copy of the plug-in."""
+
+    def __init__(self, name: str, src: Path, work: Path, duration: float):
+        self.name, self.duration = name, duration
+        self.dir = work / name
+        self.env = dict(os.environ, QUADWIND_CACHE_DIR=str(self.dir / "cache"))
+        self.env.update(QUADWIND_SERVER="off", PYTHONPATH=str(src))
+        self.plugin = self.dir / "rsmc_user.py"
+        self.text = (REPO / "examples" / "plugins" / "rsmc_user.py").read_text()
+        assert "0.5 * p.lambda_a" in self.text
+        self.factor = "0.5"
+        self.dir.mkdir(parents=True)
+        self.plugin.write_text(self.text)
+
+    def fly(self) -> tuple[float, float]:
+        return _fly(self.plugin, self.dir / "out", self.env, self.duration)
+
+    def comment(self, r: int) -> tuple[float, float]:
+        self.text += f"\n# a note of round {r}\n"  # the code flown last, and a comment
+        self.plugin.write_text(self.text)
+        return self.fly()
+
+    def arithmetic(self, r: int) -> tuple[float, float]:
+        new = f"{0.5 + 0.001 * (r + 1):.3f}"  # one line of arithmetic, never flown before
+        self.text = self.text.replace(f"{self.factor} * p.lambda_a", f"{new} * p.lambda_a")
+        self.factor = new
+        self.plugin.write_text(self.text)
+        return self.fly()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=5.0, help="flight duration, s (5)")
     ap.add_argument("--rounds", type=int, default=3, help="edit rounds (3)")
+    ap.add_argument("--baseline", help="git revision whose edit loop runs alongside, in turns")
     a = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="quadwind-edit-loop-"))
-    env = dict(os.environ, QUADWIND_CACHE_DIR=str(work / "cache"), QUADWIND_SERVER="off")
-    env["PYTHONPATH"] = str(REPO / "src")
-    plugin = work / "rsmc_user.py"
-    text = (REPO / "examples" / "plugins" / "rsmc_user.py").read_text()
-    assert "0.5 * p.lambda_a" in text
-    plugin.write_text(text)
+    tree = None
+    sides = [_Side("new", REPO / "src", work, a.duration)]
+    if a.baseline:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from compare import _worktree
+
+        tree = _worktree(a.baseline)
+        sides.append(_Side("baseline", tree / "src", work, a.duration))
     try:
-        wall, cpu = _fly(plugin, work / "out", env, a.duration)
-        print(f"first flight (new combination): {wall:6.1f} s wall, {cpu:6.1f} s CPU")
-        res = {"comment": [], "arithmetic": []}
-        factor = "0.5"
+        res = {(s.name, k): [] for s in sides for k in ("first", "comment", "arithmetic")}
+        for s in sides:
+            res[s.name, "first"].append(s.fly())
         for r in range(a.rounds):
-            text = text + f"\n# a note of round {r}\n"  # the code flown last, and a comment
-            plugin.write_text(text)
-            res["comment"].append(_fly(plugin, work / "out", env, a.duration))
-            new = f"{0.5 + 0.001 * (r + 1):.3f}"  # one line of arithmetic, never flown before
-            text = text.replace(f"{factor} * p.lambda_a", f"{new} * p.lambda_a")
-            factor = new
-            plugin.write_text(text)
-            res["arithmetic"].append(_fly(plugin, work / "out", env, a.duration))
-        for kind, runs in res.items():
+            for kind in ("comment", "arithmetic"):
+                order = sides if r % 2 == 0 else sides[::-1]
+                for s in order:
+                    res[s.name, kind].append(getattr(s, kind)(r))
+        for (name, kind), runs in res.items():
             walls = [w for w, _ in runs]
             cpus = [c for _, c in runs]
+            what = "first flight (a new combination)" if kind == "first" else f"{kind} edit"
             print(
-                f"after a {kind:10s} edit: median {statistics.median(walls):6.1f} s wall, "
+                f"{name:8s} after a {what:34s}: median {statistics.median(walls):6.1f} s wall, "
                 f"{statistics.median(cpus):6.1f} s CPU (walls "
                 + ", ".join(f"{w:.1f}" for w in walls)
                 + f"; load average {os.getloadavg()[0]:.1f})"
             )
     finally:
         shutil.rmtree(work, ignore_errors=True)
+        if tree is not None:
+            subprocess.run(
+                ["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)],
+                capture_output=True,
+            )
 
 
 if __name__ == "__main__":

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import hashlib
 import platform
+import sys
+import threading
 import time
 
 import numpy as np
@@ -168,6 +170,7 @@ def _law_dir():
 
 
 _SHIMS: dict = {}
+_LOCK = threading.Lock()
 
 
 def _on_disk(stem: str) -> bool:
@@ -178,11 +181,16 @@ def _on_disk(stem: str) -> bool:
     )
 
 
-def shim(spec, cp, cveh, nmem: int, ndiag: int, timing: dict | None = None):
+#: what a law compiled alone costs, measured (docs/performance.md "Compile time")
+LAW_COMPILE_WAIT = "1-6 s of CPU"
+
+
+def shim(spec, cp, cveh, nmem: int, ndiag: int, timing: dict | None = None, announce: bool = True):
     """The compiled (or cached) ``cfunc`` of ``spec``'s law for these structures.
 
     ``timing`` gets ``law_s``, the seconds spent compiling or loading it (0 in memory), and
-    ``law`` (``"compiled"``, ``"loaded"`` or ``""``).
+    ``law`` (``"compiled"``, ``"loaded"`` or ``""``).  ``announce``: say on stderr that it
+    compiles.
     """
     text = shim_source(spec, cp, cveh, nmem, ndiag)
     stem = f"law_{_key(spec, text)}"
@@ -190,11 +198,20 @@ def shim(spec, cp, cveh, nmem: int, ndiag: int, timing: dict | None = None):
     t0 = time.perf_counter()
     how = ""
     if found is None:
-        cached = _on_disk(stem)
-        with plugins.compiling([spec]):
-            found = load_generated(_law_dir(), stem, text).law_shim
-        _SHIMS[stem] = found
-        how = "loaded" if cached else "compiled"
+        with _LOCK:  # a batch's threads reach their first flight together
+            found = _SHIMS.get(stem)
+            if found is None:
+                cached = _on_disk(stem)
+                if announce and not cached:
+                    sys.stderr.write(
+                        f"quadwind: compiling the controller law {spec.name!r} alone (once per "
+                        f"edit of its code, {LAW_COMPILE_WAIT})\n"
+                    )
+                    sys.stderr.flush()
+                with plugins.compiling([spec]):
+                    found = load_generated(_law_dir(), stem, text).law_shim
+                _SHIMS[stem] = found
+                how = "loaded" if cached else "compiled"
     if timing is not None:
         timing.update(law_s=time.perf_counter() - t0 if how else 0.0, law=how)
     return found
@@ -209,13 +226,17 @@ def addressable(cp) -> bool:
         return False
 
 
-def law_bundle(spec, cp, cveh, mem0, ndiag: int, compile: bool = True, timing=None):
+def law_bundle(
+    spec, cp, cveh, mem0, ndiag: int, compile: bool = True, timing=None, announce: bool = True
+):
     """The :class:`~quadwind.kernels.address.LawByAddress` the loop calls ``spec``'s law by.
 
     ``compile=False``: the address is 0 (the types of the loop's arguments only, for a
     compile of the loop elsewhere; such a bundle must not fly).
     """
-    addr = shim(spec, cp, cveh, len(mem0), ndiag, timing).address if compile else 0
+    addr = 0
+    if compile:
+        addr = shim(spec, cp, cveh, len(mem0), ndiag, timing, announce).address
     return LawByAddress(
         addr,
         np.array(flatten(cp), dtype=np.float64),

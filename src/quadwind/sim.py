@@ -790,14 +790,21 @@ def run_kernel(
     return log[:nrow], status_of(code, fail_time)
 
 
-def flight(cfg: Config, args: KernelArgs, compile: bool = True, timing: dict | None = None):
+def flight(
+    cfg: Config,
+    args: KernelArgs,
+    compile: bool = True,
+    timing: dict | None = None,
+    announce: bool = True,
+):
     """``(kernel, arguments)`` of ``cfg``'s flight: a short-form law called by its address.
 
     The law is compiled alone (or loaded) here, and its bundle
     (:class:`quadwind.kernels.address.LawByAddress`) takes the place of the controller's
     parameters, its memory an array; ``compile=False``: the arguments' types only (the
-    law's address 0).  A law whose parameters cannot cross a buffer, a full-form controller,
-    or a run with numba's JIT off: the kernel with the controller in it, and ``args``.
+    law's address 0).  ``announce``: say on stderr that the law compiles.  A law whose
+    parameters cannot cross a buffer, a full-form controller, or a run with numba's JIT off:
+    the kernel with the controller in it, and ``args``.
     """
     spec = cfg.selected("controller")
     if not by_address(spec):
@@ -805,7 +812,7 @@ def flight(cfg: Config, args: KernelArgs, compile: bool = True, timing: dict | N
     if not address.addressable(args.cp):
         return flight_kernel(cfg, inline=True), args
     bundle = address.law_bundle(
-        spec, args.cp, args.cveh, args.mem0, args.lay.n_ctrl, compile=compile, timing=timing
+        spec, args.cp, args.cveh, args.mem0, args.lay.n_ctrl, compile, timing, announce
     )
     return flight_kernel(cfg), args._replace(cp=bundle, mem0=np.array(args.mem0, dtype=float))
 
@@ -889,7 +896,8 @@ def compile_kernel(cfg: Config, args: KernelArgs | None = None, announce: bool =
     if args is None:
         args = kernel_args(cfg)
     law: dict = {}
-    flight(cfg, args, timing=law)  # the law alone first (no lock: another law's loop may wait)
+    # the law alone first (no lock: another law's worker may hold the loop's)
+    flight(cfg, args, timing=law, announce=announce)
     fn, call = kernel_call(cfg, args)
     return _with_law(_compile(fn, call, list(flight_specs(cfg).values()), announce), law)
 
