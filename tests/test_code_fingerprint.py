@@ -262,3 +262,25 @@ def test_a_law_that_raises_by_address_stops_its_flight_keeps_its_rows_and_names_
     assert math.isclose(res.status.time, 0.025, abs_tol=1e-12)
     assert len(res) == 25 and math.isclose(res.t[-1], 0.024, abs_tol=1e-12)
     assert np.isfinite(res.data).all()
+
+
+def test_a_plugin_law_that_returns_nan_is_named_not_taken_for_the_states_divergence(tmp_path):
+    import math
+
+    import quadwind
+    from quadwind import plugins
+
+    # from t = 0.03 s a sqrt of a negative number: NaN in compiled code, not an exception
+    text = (
+        LAW_V1.replace("{token}", "2.5")
+        .replace("from numba import njit", "import math\n\nfrom numba import njit")
+        .replace("    return U1,", "    U1 = U1 * math.sqrt(0.03 - t)\n    return U1,")
+        .replace('name="probe-law"', 'name="nan-law"')
+    )
+    plugin = tmp_path / "nan_law.py"
+    plugin.write_text(text)
+    plugins.load_files([plugin])
+    res = quadwind.simulate(quadwind.load("hover", ["controller.kind=nan-law"]))
+    assert res.status.state == "error" and math.isclose(res.status.time, 0.031, abs_tol=1e-12)
+    assert str(plugin) in res.status.reason and "non-finite thrust" in res.status.reason
+    assert len(res) == 31 and np.isfinite(res.data).all()  # the rows before it, all finite

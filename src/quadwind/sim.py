@@ -37,7 +37,7 @@ from .kernels.quat import quat_from_euler
 from .kernels.rotors import allocation_matrix, inertia_from_arms
 from .kernels.rotors import hover_speed as hover_rotor_speed
 from .kernels.sensing import ESTIMATE_COLUMNS, raw_columns
-from .kernels.status import STATUS_LAW, STATUS_OK, STATUS_REASONS
+from .kernels.status import STATUS_LAW, STATUS_LAW_NONFINITE, STATUS_OK, STATUS_REASONS
 from .models.registry import Context
 from .schema import whole_number
 from .state import make_state
@@ -785,8 +785,8 @@ def run_kernel(
         return log[:nrow], Status("error", last, str(exc))
     if timing is not None:
         timing.update(compiled, kernel_s=time.perf_counter() - t1)
-    if code == STATUS_LAW:
-        return log[:nrow], _law_raised(cfg.selected("controller"), fail_time)
+    if code in (STATUS_LAW, STATUS_LAW_NONFINITE):
+        return log[:nrow], _law_failed(cfg.selected("controller"), code, fail_time)
     return log[:nrow], status_of(code, fail_time)
 
 
@@ -836,17 +836,20 @@ def _with_law(compiled: dict, law: dict) -> dict:
     return {"compile_s": compiled["compile_s"] + law["law_s"], "compile": how}
 
 
-def _law_raised(spec, fail_time: float) -> Status:
-    """The status of a flight whose controller law (compiled alone) raised."""
+def _law_failed(spec, code: int, fail_time: float) -> Status:
+    """The status of a flight whose controller law (compiled alone) raised, or whose
+    plug-in law returned a non-finite command from a finite state."""
     who = f"controller model {spec.name!r}"
     if not spec.source.get("builtin", True):
         who = f"plug-in {spec.source.get('file')}: {who}"
-    return Status(
-        "error",
-        float(fail_time),
-        f"{who}: its law raised an exception in the flight (NUMBA_DISABLE_JIT=1 runs it as "
-        "Python, with a traceback)",
+    what = (
+        "its law raised an exception in the flight"
+        if code == STATUS_LAW
+        else f"its law returned a non-finite thrust, torque or attitude at t = {fail_time:.4f} s "
+        "from a finite state"
     )
+    hint = "NUMBA_DISABLE_JIT=1 runs it as Python, with a traceback"
+    return Status("error", float(fail_time), f"{who}: {what} ({hint})")
 
 
 def _compile(fn, call: tuple, specs, announce: bool = True) -> dict:

@@ -14,8 +14,11 @@ The law's inputs and outputs cross the call as flat ``float64`` buffers:
 * ``ib``: ``[t, rd (5 x 3), psi (3), mem (nmem)]``;
 * ``ob``: ``[U1, u2 (3), q_d (4), mem (nmem), diag (ndiag)]``.
 
-The call returns 0, or 1 when the law raised (its exception is lost in the call: the flight
-stops with :data:`quadwind.kernels.status.STATUS_LAW`).  The arithmetic is the law's own, in
+The call returns 0, :data:`RAISED` when the law raised (its exception is lost in the call:
+the flight stops with :data:`quadwind.kernels.status.STATUS_LAW`), or, for a plug-in's law,
+:data:`NONFINITE` when its thrust, torque or attitude is not finite
+(:data:`~quadwind.kernels.status.STATUS_LAW_NONFINITE`: the plug-in's, not "the state became
+non-finite").  The arithmetic is the law's own, in
 the same order, without fast-math, so the results are the same bits as the law inlined.
 """
 
@@ -29,6 +32,7 @@ from numba import njit, types
 from numba.core.extending import intrinsic
 from numba.extending import overload
 
+from .borrow import borrow
 from .rotors import allocate_into
 
 # offsets in ``ib`` and ``ob``
@@ -42,6 +46,9 @@ OB_QD = 4
 OB_MEM = 8
 
 _P = types.CPointer(types.float64)
+
+RAISED = 1  # the law raised
+NONFINITE = 2  # a plug-in's law returned a NaN or infinite thrust, torque or attitude
 
 
 class LawByAddress(NamedTuple):
@@ -77,49 +84,87 @@ def call_law(typingctx, addr, pb, vb, xb, ib, ob):
 
 
 class LawWork(NamedTuple):
-    """The per-flight buffers of a law called by address (a batch's threads share ``cp``)."""
+    """The loop's view of a law called by address, for one flight.
 
-    law: LawByAddress
+    Every array is a view without a reference count (:func:`quadwind.kernels.borrow.borrow`):
+    counted, the arrays' atomic reference counts at each call cost a tenth of a step.  The
+    parameter buffers are the caller's (alive for the call), the work buffers a slice each
+    of one array the loop allocates and releases after the loop (:func:`law_buffers`).
+    """
+
+    addr: int
+    pb: np.ndarray
+    vb: np.ndarray
     ib: np.ndarray
     ob: np.ndarray
-    failed: np.ndarray  # [0]: 1.0 once a call returned non-zero
+    failed: np.ndarray  # [0]: the code of the call that failed (0: none)
+    nmem: int
+    ndiag: int
 
 
-def prepare_law(cp, mem0):
+def _by_address(cp) -> bool:
+    return isinstance(cp, types.BaseNamedTuple) and cp.instance_class is LawByAddress
+
+
+def law_buffers(cp):
+    """This flight's work buffers of a law called by address (none for any other controller):
+    the loop owns them and releases them after its last step."""
+    return np.zeros(0)
+
+
+@overload(law_buffers, inline="always")
+def _law_buffers(cp):
+    if not _by_address(cp):
+        return lambda cp: np.zeros(0)
+    return lambda cp: np.zeros(IB_MEM + cp.nmem + OB_MEM + cp.nmem + cp.ndiag + 1)
+
+
+def prepare_law(cp, mem0, buf):
     """``(cpw, mem)``: the bundle the loop passes to its controller step, and its first memory.
 
-    For a law called by address: fresh buffers for this flight, with ``mem0`` copied in
-    (``mem`` is then a placeholder the step ignores).  Any other controller: ``cp`` and
-    ``mem0`` unchanged (the step inlined into the loop).
+    For a law called by address: its :class:`LawWork` over ``buf`` (:func:`law_buffers`,
+    borrowed), with ``mem0`` copied in (``mem`` is then a placeholder the step ignores).  Any
+    other controller: ``cp`` and ``mem0`` unchanged (the step inlined into the loop).
     """
     return cp, mem0
 
 
 @overload(prepare_law, inline="always")
-def _prepare_law(cp, mem0):
-    if not (isinstance(cp, types.BaseNamedTuple) and cp.instance_class is LawByAddress):
-        return lambda cp, mem0: (cp, mem0)
+def _prepare_law(cp, mem0, buf):
+    if not _by_address(cp):
+        return lambda cp, mem0, buf: (cp, mem0)
 
-    def impl(cp, mem0):
-        ib = np.zeros(IB_MEM + cp.nmem)
+    def impl(cp, mem0, buf):
+        ni = IB_MEM + cp.nmem
+        no = OB_MEM + cp.nmem + cp.ndiag
         for i in range(cp.nmem):
-            ib[IB_MEM + i] = mem0[i]
-        ob = np.zeros(OB_MEM + cp.nmem + cp.ndiag)
-        return LawWork(cp, ib, ob, np.zeros(1)), 0.0
+            buf[IB_MEM + i] = mem0[i]
+        work = LawWork(
+            cp.addr,
+            borrow(cp.pb),
+            borrow(cp.vb),
+            buf[:ni],
+            buf[ni : ni + no],
+            buf[ni + no :],
+            cp.nmem,
+            cp.ndiag,
+        )
+        return work, 0.0
 
     return impl
 
 
 def law_failed(cpw):
-    """Whether the controller's law raised (``False`` at compile time when it is inlined)."""
-    return False
+    """The code of the law's failed call: 0 none, :data:`RAISED`, :data:`NONFINITE` (a
+    plug-in's command); 0 at compile time when the controller is inlined."""
+    return 0
 
 
 @overload(law_failed, inline="always")
 def _law_failed(cpw):
     if isinstance(cpw, types.BaseNamedTuple) and cpw.instance_class is LawWork:
-        return lambda cpw: cpw.failed[0] != 0.0
-    return lambda cpw: False
+        return lambda cpw: int(cpw.failed[0])
+    return lambda cpw: 0
 
 
 # inlined: called, it took the vehicle model's ~40 floats and the path's 15 as arguments at
@@ -132,7 +177,6 @@ def address_step(cpw, veh, t, x, Om, acc, rd, psi, mem, Omc):
     placeholder: the law's memory stays in ``cpw.ib`` between calls.  The rotor speeds of
     the law's thrust and torque go into ``Omc`` by the vehicle's allocation (Eq. 53).
     """
-    law = cpw.law
     ib = cpw.ib
     ob = cpw.ob
     ib[IB_T] = t
@@ -142,20 +186,20 @@ def address_step(cpw, veh, t, x, Om, acc, rd, psi, mem, Omc):
     for i in range(3):
         ib[IB_PSI + i] = psi[i]
     code = call_law(
-        law.addr,
-        data_pointer(law.pb),
-        data_pointer(law.vb),
+        cpw.addr,
+        data_pointer(cpw.pb),
+        data_pointer(cpw.vb),
         data_pointer(x),
         data_pointer(ib),
         data_pointer(ob),
     )
     if code != 0:
-        cpw.failed[0] = 1.0
-    nm = law.nmem
+        cpw.failed[0] = code
+    nm = cpw.nmem
     for i in range(nm):  # the law's new memory is its next call's
         ib[IB_MEM + i] = ob[OB_MEM + i]
     U1 = ob[OB_U1]
     u2 = (ob[OB_U2], ob[OB_U2 + 1], ob[OB_U2 + 2])
     qd = (ob[OB_QD], ob[OB_QD + 1], ob[OB_QD + 2], ob[OB_QD + 3])
     allocate_into(U1, u2, veh.Ainv, veh.max_rotor_speed, Omc)  # Eq. (53)
-    return U1, u2, qd, 0.0, ob[OB_MEM + nm : OB_MEM + nm + law.ndiag]
+    return U1, u2, qd, 0.0, ob[OB_MEM + nm : OB_MEM + nm + cpw.ndiag]

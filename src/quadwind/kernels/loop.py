@@ -31,7 +31,7 @@ from numba.extending import overload
 
 from ..measurement import NCH, NM
 from ..state import NX
-from .address import law_failed, prepare_law
+from .address import law_buffers, law_failed, prepare_law
 from .borrow import borrow, release
 from .dynamics import motor_advance, motor_sq_into, rhs_into, rk4_finish, stage_into
 from .log import write_block, write_core
@@ -39,6 +39,7 @@ from .sensing import estimate_errors, specific_force
 from .status import (
     STATUS_ESTIMATOR,
     STATUS_LAW,
+    STATUS_LAW_NONFINITE,
     STATUS_NONFINITE,
     STATUS_OK,
     STATUS_POSITION,
@@ -271,7 +272,8 @@ def bind(
             dst = Omc
         # a law called by address gets this flight's buffers (kernels.address); any other
         # controller its bundle and memory as they are
-        cpw, mem = prepare_law(cp, mem0)
+        lbuf = law_buffers(cp)
+        cpw, mem = prepare_law(cp, mem0, borrow(lbuf))
         U1, u2, qd, mem, cdiag = ctrl_step(cpw, cveh, 0.0, xc, Omi, acci, rd, psi, mem, dst)
         if len(cdiag) != lay.n_ctrl:
             raise ValueError("run_flight: the controller's diagnostics differ from its columns")
@@ -299,8 +301,9 @@ def bind(
                     U1, u2, qd, mem, cdiag = ctrl_step(
                         cpw, cveh, t, xc, Omi, acci, rd, psi, mem, dst
                     )
-            if law_failed(cpw):  # the law raised (by address; else no such code)
-                status = STATUS_LAW
+            failed = law_failed(cpw)  # a law by address that raised (else a constant 0)
+            if failed != 0:
+                status = STATUS_LAW if failed == 1 else STATUS_LAW_NONFINITE
                 fail_time = t
                 break
             if delayed:
@@ -453,6 +456,7 @@ def bind(
         release(Omc_own)
         release(eta_own)
         release(stuck_own)
+        release(lbuf)
         return status, nrow, fail_time
 
     return fly

@@ -6,6 +6,7 @@ STATUS_POSITION = 2
 STATUS_RATE = 3
 STATUS_ESTIMATOR = 4
 STATUS_LAW = 5
+STATUS_LAW_NONFINITE = 6
 STATUS_REASONS = {
     STATUS_OK: "ok",
     STATUS_NONFINITE: "state became non-finite",
@@ -13,4 +14,5 @@ STATUS_REASONS = {
     STATUS_RATE: "body rate exceeded simulation.max_body_rate",
     STATUS_ESTIMATOR: "the state estimator diverged (estimator.kind)",
     STATUS_LAW: "the controller's law raised an exception",
+    STATUS_LAW_NONFINITE: "the controller's law returned a non-finite command",
 }

@@ -65,7 +65,10 @@ def build(ctx, section) -> PDParams:
     return PDParams(**options(ctx.config), **gains(section))
 
 
-@njit(cache=True, inline="always")
+# compiled and cached on its own, not inlined into the law at numba's level: the copy of its
+# code cost 2 s of every compile of the law, and LLVM inlines the one call all the same
+# (bench/compare.py: the same steps per second)
+@njit(cache=True)
 def law_state(p, veh, t, x, rd, psi, mem):
     """The PD at state ``x`` and time ``t``: a :class:`PDState`."""
     m = veh.m

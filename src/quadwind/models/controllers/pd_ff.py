@@ -141,7 +141,10 @@ def build(ctx, section) -> PDFFParams:
     return PDFFParams(**g, tilt_tan=tan_, tilt_cot=cot_, fz_min=fz, rates=RATES[section.w_d])
 
 
-@njit(cache=True, inline="always")
+# compiled and cached on its own, not inlined into the law at numba's level: the copy of its
+# code cost 2 s of every compile of the law, and LLVM inlines the one call all the same
+# (bench/compare.py: the same steps per second)
+@njit(cache=True)
 def law_state(p, veh, t, x, rd, psi, mem):
     """The pd-ff law at state ``x`` and time ``t``: a :class:`PDFFState`."""
     m = veh.m

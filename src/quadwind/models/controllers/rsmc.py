@@ -101,7 +101,10 @@ def _att_axis(p, i, zeta, sp0, pw, Rwdd, tr):
     )
 
 
-@njit(cache=True, inline="always")
+# compiled and cached on its own, not inlined into the law at numba's level: the copy of its
+# code cost 2 s of every compile of the law, and LLVM inlines the one call all the same
+# (bench/compare.py: the same steps per second)
+@njit(cache=True)
 def law_state(p, veh, t, x, rd, psi, mem):
     """The RSMC at state ``x`` and time ``t``: an :class:`RSMCState`."""
     m = veh.m

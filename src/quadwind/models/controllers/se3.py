@@ -241,7 +241,10 @@ def lee_frame_rates(F, F1, F2, psi, c, s):
     return b1, b2, b3, W, Wd
 
 
-@njit(cache=True, inline="always")
+# compiled and cached on its own, not inlined into the law at numba's level: the copy of its
+# code cost 2 s of every compile of the law, and LLVM inlines the one call all the same
+# (bench/compare.py: the same steps per second)
+@njit(cache=True)
 def law_state(p, veh, t, x, rd, psi, mem):
     """The SE(3) law at state ``x`` and time ``t``: an :class:`SE3State`."""
     m = veh.m
