@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -193,14 +194,17 @@ def test_a_batch_reports_its_compile_apart_from_its_flights(tmp_path):
 
 
 def test_the_compile_wait_has_one_figure_in_the_notice_and_every_page_that_gives_it():
+    from quadwind.address import LAW_COMPILE_WAIT
     from quadwind.dispatch import COMPILE_WAIT, COMPILING
 
     figure = re.match(r"\d+-\d+ s", COMPILE_WAIT).group(0)
+    law = re.match(r"\d+-\d+ s", LAW_COMPILE_WAIT).group(0)
     assert figure in COMPILING
     root = Path(__file__).resolve().parents[1]
     for page in ("README.md", "docs/extending.md", "docs/performance.md"):
         text = " ".join((root / page).read_text().split())
         assert f"{figure} of CPU" in text, page
+        assert f"{law} of CPU" in text, page  # a controller law's own compile
         assert "bench/compile_wait.py" in text, page  # the command that measures it
         # no other figure for a new combination's compile
         assert not re.search(r"compile of about \d+-\d+ s|\b30-60 s\b", text), page
@@ -298,7 +302,6 @@ def test_a_script_without_a_main_guard_is_not_run_again_by_the_compiles_ahead(tm
 
 @pytest.mark.parametrize("to", ["group", "command"])
 def test_ctrl_c_stops_the_compiles_at_once_with_one_line_and_no_worker_left(tmp_path, to):
-    import signal
     import time
 
     env = dict(os.environ, QUADWIND_CACHE_DIR=str(tmp_path / "cache"), QUADWIND_SERVER="off")
@@ -309,6 +312,9 @@ def test_ctrl_c_stops_the_compiles_at_once_with_one_line_and_no_worker_left(tmp_
         text=True,
         env=env,
         start_new_session=True,  # its own process group, as a terminal's Ctrl-C reaches it
+        # a terminal's process gets SIGINT; one started in the background of a shell script
+        # (as this suite may be) ignores it from birth, and then so does the command, rightly
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         assert p.stdout.readline().startswith("compiling 2 flight kernels in 2 processes")

@@ -157,6 +157,9 @@ def test_ctrl_c_reaches_the_served_command(server, tmp_path, reaper):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a terminal's process gets SIGINT; one started in the background of a shell script
+        # (as this suite may be) ignores it from birth, and then so does the served command
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     reaper(p)
     child = _wait_for_child(server, before, p)  # flying

@@ -121,6 +121,13 @@ def rhs_into(x, t, O2, veh, aero, vw, turbB, dist, out):
     return aw
 
 
+@njit(cache=True)
+def rhs_at(x, t, O2, veh, aero, vw, turbB, dist, out):
+    """:func:`rhs_into` compiled and cached on its own (once per vehicle shape), called: for the
+    loop's one evaluation before its first step, which needs no copy of its code inlined."""
+    return rhs_into(x, t, O2, veh, aero, vw, turbB, dist, out)
+
+
 @njit(cache=True, inline="always")
 def stage_into(x, h, k, out):
     """``out = x + h k``: the state at which the next RK4 stage is evaluated."""

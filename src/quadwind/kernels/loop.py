@@ -33,7 +33,7 @@ from ..measurement import NCH, NM
 from ..state import NX
 from .address import law_buffers, law_failed, prepare_law
 from .borrow import borrow, release
-from .dynamics import motor_advance, motor_sq_into, rhs_into, rk4_finish, stage_into
+from .dynamics import motor_advance, motor_sq_into, rhs_at, rhs_into, rk4_finish, stage_into
 from .log import write_block, write_core
 from .sensing import estimate_errors, specific_force
 from .status import (
@@ -240,7 +240,7 @@ def bind(
         g0 = (0.0, 0.0, 0.0)
         turbB = turb_output(qp, ts, tc) if turb_on else (0.0, 0.0, 0.0)
         motor_sq_into(Om, Om, 0.0, 0.0, O1, nrot)
-        rhs_into(x, 0.0, O1, veh, aero, vw, turbB, dist, k1)
+        rhs_at(x, 0.0, O1, veh, aero, vw, turbB, dist, k1)  # called: the loop's copy is inlined
         acc = ((k1[3], k1[4], k1[5]), (k1[10], k1[11], k1[12]))
 
         rd, psi = traj_desired(tp, 0.0)
@@ -419,21 +419,19 @@ def bind(
                 g1 = gust_wind(gusts, t + dt)
             else:
                 gh = g1 = (0.0, 0.0, 0.0)
-            vs = wind_height(wp, twh, xs[2])
-            if has_gusts:
-                vs = (vs[0] + gh[0], vs[1] + gh[1], vs[2] + gh[2])
-            rhs_into(xs, t + h2, Oh, veh, aero, vs, turbB, dist, k2)
-            stage_into(x, h2, k2, xs)
-            vs = wind_height(wp, twh, xs[2])
-            if has_gusts:
-                vs = (vs[0] + gh[0], vs[1] + gh[1], vs[2] + gh[2])
-            rhs_into(xs, t + h2, Oh, veh, aero, vs, turbB, dist, k3)
-            stage_into(x, dt, k3, xs)
-            tw1 = wind_time(wp, t + dt) if aero_on else tw0
-            vs = wind_height(wp, tw1, xs[2])
-            if has_gusts:
-                vs = (vs[0] + g1[0], vs[1] + g1[1], vs[2] + g1[2])
-            rhs_into(xs, t + dt, O2, veh, aero, vs, turbB, dist, k4)
+            # stages 2-4 in one loop: one copy of the right-hand side's code in the kernel, not
+            # three (3 s of every combination's compile), the same operations in the same order
+            tws, gs, hs, Os = twh, gh, h2, Oh
+            for s in range(1, 4):
+                if s == 3:  # the step's end
+                    tws = wind_time(wp, t + dt) if aero_on else tw0
+                    gs, hs, Os = g1, dt, O2
+                vs = wind_height(wp, tws, xs[2])
+                if has_gusts:
+                    vs = (vs[0] + gs[0], vs[1] + gs[1], vs[2] + gs[2])
+                rhs_into(xs, t + hs, Os, veh, aero, vs, turbB, dist, kb[s])
+                if s < 3:
+                    stage_into(x, dt if s == 2 else h2, kb[s], xs)
             if not rk4_finish(x, dt, k1, k2, k3, k4, xn):
                 status = STATUS_NONFINITE
                 fail_time = t + dt
