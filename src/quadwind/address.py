@@ -199,7 +199,10 @@ def _on_disk(stem: str) -> bool:
     )
 
 
-#: what a law compiled alone costs, measured (docs/performance.md "Compile time")
+#: what a law compiled alone costs in thread CPU time (docs/performance.md "Compile time"):
+#: its buffer module 0.2 s when the law itself is cached (a built-in one), a plug-in law's own
+#: compile 4-5 s (``python bench/edit_loop.py``, the RSMC's law re-implemented); the figure
+#: the notice, README.md, docs/extending.md and docs/performance.md give
 LAW_COMPILE_WAIT = "1-6 s of CPU"
 
 

@@ -437,12 +437,13 @@ def _cache_named(where: Path):
         raise OSError(exc.errno, exc.strerror or str(exc), f"numba's cache {where}") from exc
 
 
-#: One new model combination's compile (controller, path, wind, turbulence, vehicle, events),
-#: in thread CPU time on the development VM (``python bench/compile_wait.py``, 2026-12-23):
-#: 11-14 s with the package's own jitted pieces cached, 23 s for a first-ever run that compiles
-#: them too; the wall time is longer while other processes share the cores.  The figure the
-#: notice, README.md, docs/extending.md and docs/performance.md give.
-COMPILE_WAIT = "10-25 s of CPU"
+#: One new flight loop's compile (path, wind, turbulence, sensing, vehicle shape, events; a
+#: controller law compiles alone, :data:`quadwind.address.LAW_COMPILE_WAIT`), in thread CPU
+#: time on the development VM (``python bench/compile_wait.py``, 2026-12-24): 7-8 s with the
+#: package's own jitted pieces cached, 18 s for a first-ever run that compiles them too; the
+#: wall time is longer while other processes share the cores.  The figure the notice,
+#: README.md, docs/extending.md and docs/performance.md give.
+COMPILE_WAIT = "5-20 s of CPU"
 COMPILING = (
     f"compiling flight kernels (once for this combination of models, {COMPILE_WAIT}, "
     "longer on busy cores)"

@@ -1,6 +1,6 @@
 """Compile the flight kernels of many configs ahead of their flights, over several processes.
 
-A new model combination's flight kernel compiles in 10-25 s of CPU (docs/performance.md), a
+A new model combination's flight kernel compiles in 5-20 s of CPU (docs/performance.md), a
 process at a time: numba holds the GIL while it compiles, so a command's threads wait for
 each other's compiles one after another.  :func:`precompile` sorts its configs into the
 distinct kernels they fly (the generated module, :func:`quadwind.dispatch._key`, and the
