@@ -26,7 +26,7 @@ import _scenario  # bench/_scenario.py: scripts here run with bench/ on sys.path
 # (label, (file suffix, function name)) of the profile entries whose cumulative time is shown
 _PARTS = (
     ("the flight kernel", ("quadwind/sim.py", "run_kernel")),
-    ("  of which the bundles (sim.kernel_args)", ("quadwind/sim.py", "kernel_args")),
+    ("  of which the bundles (sim.kernel_args)", ("quadwind/bundles.py", "kernel_args")),
     ("the run's config (seed, dispersions, validation)", ("runs/batch.py", "run_config")),
     ("  range checks, all configs of the run", ("config/ranges.py", "check_ranges")),
     ("the metrics (metrics.of_result)", ("quadwind/metrics.py", "of_result")),
