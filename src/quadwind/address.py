@@ -58,25 +58,37 @@ def _is_named(value) -> bool:
     return isinstance(value, tuple) and hasattr(type(value), "_fields")
 
 
+def _walk(value, out: list):
+    """Append the numbers of ``value`` to ``out``; return its structure, what the generated
+    module's code depends on (named-tuple classes, and a kind per leaf: a float, an int, a
+    bool, ``None``)."""
+    if isinstance(value, tuple):
+        cls = type(value)
+        if _is_named(value) and "." in cls.__qualname__:
+            raise Unsupported(f"{cls.__qualname__}: not a top-level class")
+        name = (cls.__module__, cls.__qualname__) if _is_named(value) else None
+        return name, tuple(_walk(v, out) for v in value)
+    if value is None:
+        return "n"
+    if isinstance(value, bool | np.bool_):
+        out.append(1.0 if value else 0.0)
+        return "b"
+    if isinstance(value, int | np.integer):
+        out.append(float(value))
+        return "i"
+    if isinstance(value, float | np.floating):
+        out.append(float(value))
+        return "f"
+    raise Unsupported(f"a {type(value).__name__} (floats, ints, bools in tuples only)")
+
+
 def flatten(value, out: list | None = None) -> list:
     """The numbers of ``value`` (nested tuples of floats, ints, bools, ``None``) in order.
 
     ``None`` takes no place; a bool is 1.0 or 0.0.
     """
     out = [] if out is None else out
-    if isinstance(value, tuple):
-        if _is_named(value) and "." in type(value).__qualname__:
-            raise Unsupported(f"{type(value).__qualname__}: not a top-level class")
-        for v in value:
-            flatten(v, out)
-    elif value is None:
-        pass
-    elif isinstance(value, bool | np.bool_):
-        out.append(1.0 if value else 0.0)
-    elif isinstance(value, int | float | np.integer | np.floating):
-        out.append(float(value))
-    else:
-        raise Unsupported(f"a {type(value).__name__} (floats, ints, bools in tuples only)")
+    _walk(value, out)
     return out
 
 
@@ -247,32 +259,45 @@ def addressable(cp) -> bool:
         return False
 
 
+# the compiled law of each law and argument structure flown in this process: a flight looks
+# its law up by the structure alone (writing and hashing the module's text cost 0.1 ms a
+# flight, a fifth of a short one); the numbers are flattened afresh for every flight
+_BY_SHAPE: dict = {}
+
+
 def law_bundle(
     spec, cp, cveh, mem0, ndiag: int, compile: bool = True, timing=None, announce: bool = True
 ):
-    """The :class:`~quadwind.kernels.address.LawByAddress` the loop calls ``spec``'s law by.
+    """The :class:`~quadwind.kernels.address.LawByAddress` the loop calls ``spec``'s law by,
+    or ``None`` when ``cp`` cannot cross a buffer (:func:`flatten`).
 
     ``compile=False``: the address is 0 (the types of the loop's arguments only, for a
     compile of the loop elsewhere; such a bundle must not fly).
     """
+    pb, vb = [], []
+    try:
+        shape = (spec.law, _walk(cp, pb), _walk(cveh, vb), len(mem0), ndiag)
+    except Unsupported:
+        return None
     addr = 0
     if compile:
-        addr = shim(spec, cp, cveh, len(mem0), ndiag, timing, announce).address
+        fn = _BY_SHAPE.get(shape)
+        if fn is None:
+            fn = _BY_SHAPE[shape] = shim(spec, cp, cveh, len(mem0), ndiag, timing, announce)
+        elif timing is not None:  # in memory, as shim() says of one it found
+            timing.update(law_s=0.0, law="")
+        addr = fn.address
     return LawByAddress(
-        addr,
-        np.array(flatten(cp), dtype=np.float64),
-        np.array(flatten(cveh), dtype=np.float64),
-        len(mem0),
-        ndiag,
+        addr, np.array(pb, dtype=np.float64), np.array(vb, dtype=np.float64), len(mem0), ndiag
     )
-
-
-def shim_cached(spec, cp, cveh, nmem: int, ndiag: int) -> bool:
-    """Whether the law's ``cfunc`` for these structures is in memory or in the cache."""
-    stem = f"law_{_key(spec, shim_source(spec, cp, cveh, nmem, ndiag))}"
-    return stem in _SHIMS or _on_disk(stem)
 
 
 def shim_stem(spec, cp, cveh, nmem: int, ndiag: int) -> str:
     """The name of the law's generated module (one per law and structure)."""
     return f"law_{_key(spec, shim_source(spec, cp, cveh, nmem, ndiag))}"
+
+
+def shim_cached(spec, cp, cveh, nmem: int, ndiag: int) -> bool:
+    """Whether the law's ``cfunc`` for these structures is in memory or in the cache."""
+    stem = shim_stem(spec, cp, cveh, nmem, ndiag)
+    return stem in _SHIMS or _on_disk(stem)

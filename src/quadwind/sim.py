@@ -385,11 +385,11 @@ def flight(
     spec = cfg.selected("controller")
     if not by_address(spec):
         return flight_kernel(cfg), args
-    if not address.addressable(args.cp):
-        return flight_kernel(cfg, inline=True), args
     bundle = address.law_bundle(
         spec, args.cp, args.cveh, args.mem0, args.lay.n_ctrl, compile, timing, announce
     )
+    if bundle is None:
+        return flight_kernel(cfg, inline=True), args
     return flight_kernel(cfg), args._replace(cp=bundle, mem0=np.array(args.mem0, dtype=float))
 
 
