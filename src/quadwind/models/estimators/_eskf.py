@@ -290,6 +290,15 @@ def _inject(nom, P, W):
 
 
 @njit(cache=True, inline="always")
+def _vector_fix(p, ch):
+    """Where a position (``CH_POS``) or velocity fix goes: its offsets in the nominal and the
+    error state, and its horizontal and vertical noise variances."""
+    if ch == CH_POS:
+        return N_P, E_P, p.r_ph, p.r_pv
+    return N_V, E_V, p.r_vh, p.r_vv
+
+
+@njit(cache=True, inline="always")
 def _fuse(p, nom, P, st, imu, snx, snP, fx, W, m):
     """Fuse the stored fix number ``m`` into the state at its time."""
     if st[S_ACN] > 0.0:  # close the interval at the fix's sample
@@ -301,10 +310,7 @@ def _fuse(p, nom, P, st, imu, snx, snP, fx, W, m):
     one = (1.0, 0.0, 0.0)
     ok = True
     if ch == CH_POS or ch == CH_VEL:
-        o = N_P if ch == CH_POS else N_V
-        eo = E_P if ch == CH_POS else E_V
-        rh = p.r_ph if ch == CH_POS else p.r_vh
-        rv = p.r_pv if ch == CH_POS else p.r_vv
+        o, eo, rh, rv = _vector_fix(p, ch)
         for i in range(3):
             nu = fx[j, 2 + i] - nom[o + i]
             r = rh if i < 2 else rv
@@ -360,10 +366,7 @@ def _reset(p, nom, P, st, fx, j, ch):
     since = max((fx[j, 0] - st[S_KOK + ch - 1]) * p.dt, p.dt)
     st[S_KOK + ch - 1] = fx[j, 0]
     if ch == CH_POS or ch == CH_VEL:
-        o = N_P if ch == CH_POS else N_V
-        eo = E_P if ch == CH_POS else E_V
-        rh = p.r_ph if ch == CH_POS else p.r_vh
-        rv = p.r_pv if ch == CH_POS else p.r_vv
+        o, eo, rh, rv = _vector_fix(p, ch)
         for i in range(3):
             nu = fx[j, 2 + i] - nom[o + i]
             nom[o + i] = fx[j, 2 + i]  # Eq. (E13): the state takes the fix
